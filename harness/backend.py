@@ -1,0 +1,105 @@
+"""Dr.Jit / Mitsuba back-end selection and the libLLVM check.
+
+drjit 1.5's LLVM back-end needs libLLVM >= 17; with 14-16 the process aborts
+inside LLVM ("Cannot select ... fminimum") at the first kernel, so the version
+is checked here before any kernel is built.
+"""
+
+from __future__ import annotations
+
+import functools
+
+from .errors import UserError
+
+MIN_LLVM = (17, 0, 0)
+VARIANTS = ("auto", "llvm_ad_rgb", "cuda_ad_rgb", "scalar_rgb")
+DEFAULT_VARIANT = "auto"
+
+_LLVM_HINT = (
+    "install it with `apt-get install libllvm19` (Debian/Ubuntu) or point "
+    "DRJIT_LIBLLVM_PATH at a libLLVM.so of version 17 or newer"
+)
+
+
+def check_llvm() -> tuple[int, int, int]:
+    """Return the loaded libLLVM version, or raise :class:`UserError`."""
+    import drjit as dr
+
+    version = tuple(dr.detail.llvm_version())
+    if version[0] < 0:
+        raise UserError(f"drjit found no libLLVM shared library; {_LLVM_HINT}")
+    if version < MIN_LLVM:
+        found = ".".join(map(str, version))
+        raise UserError(
+            f"drjit loaded libLLVM {found}, but its LLVM back-end needs >= 17 "
+            f"(older versions abort the process); {_LLVM_HINT}"
+        )
+    return version
+
+
+def cuda_available() -> bool:
+    import drjit as dr
+
+    try:
+        return bool(dr.has_backend(dr.JitBackend.CUDA))
+    except Exception:  # pragma: no cover - no CUDA driver at all
+        return False
+
+
+def resolve_variant(variant: str = DEFAULT_VARIANT) -> str:
+    """Map ``auto`` to ``cuda_ad_rgb`` on a GPU, else ``llvm_ad_rgb``; validate."""
+    if variant not in VARIANTS:
+        raise UserError(f"unknown variant {variant!r}; choose one of {', '.join(VARIANTS)}")
+    if variant == "auto":
+        return "cuda_ad_rgb" if cuda_available() else "llvm_ad_rgb"
+    if variant == "cuda_ad_rgb" and not cuda_available():
+        raise UserError(
+            "variant cuda_ad_rgb needs an NVIDIA GPU with a CUDA driver, and none was "
+            "found; use --variant llvm_ad_rgb (or auto)"
+        )
+    return variant
+
+
+@functools.lru_cache(maxsize=None)
+def _activate(variant: str) -> str:
+    if variant.startswith("llvm"):
+        check_llvm()
+    import mitsuba as mi
+
+    mi.set_variant(variant)
+    return variant
+
+
+_current: str | None = None
+
+
+def use_variant(variant: str = DEFAULT_VARIANT) -> str:
+    """Activate a Mitsuba variant (checking libLLVM first) and return its name."""
+    global _current
+    name = resolve_variant(variant)
+    if name == "scalar_rgb":
+        # Mitsuba renders in scalar mode; the Dr.Jit evaluator still needs a
+        # vectorised back-end, which is LLVM on the CPU.
+        check_llvm()
+    _activate(name)
+    _current = name
+    return name
+
+
+def ensure_variant() -> str:
+    """The active variant, activating the default one if none is yet."""
+    return _current if _current is not None else use_variant(DEFAULT_VARIANT)
+
+
+def array_types():
+    """Dr.Jit array types (Float, UInt32, Array3f) of the evaluator's back-end.
+
+    The evaluator runs on the renderer's back-end: CUDA for ``cuda_*`` variants,
+    LLVM otherwise (also for ``scalar_rgb``).
+    """
+    variant = ensure_variant()
+    if variant.startswith("cuda"):
+        import drjit.cuda.ad as m
+    else:
+        import drjit.llvm.ad as m
+    return m

@@ -1,0 +1,49 @@
+"""``shbench`` command line: a thin layer over the Python API.
+
+Each sub-command lives in ``harness/commands/<name>.py`` and exposes
+``add_parser(subparsers)`` and ``run(args) -> int``. A :class:`UserError`
+becomes one line on stderr and exit status 2; a real bug keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from .errors import UserError
+
+COMMANDS = ("project", "envmaps", "render")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="shbench",
+        description="Benchmark spherical-harmonics lighting against Mitsuba 3 path tracing.",
+    )
+    parser.add_argument("--version", action="version", version=f"shbench {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in COMMANDS:
+        module = importlib.import_module(f".commands.{name.replace('-', '_')}", __package__)
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UserError as error:
+        print(f"shbench {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"shbench {args.command}: interrupted; finished results are kept", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
