@@ -1,0 +1,1 @@
+"""One module per ``shbench`` sub-command: ``add_parser`` + ``run``."""

@@ -1,0 +1,48 @@
+"""``shbench project``: SH coefficients of one environment map as JSON."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from ..projection import METHODS, SAMPLERS
+
+
+def add_parser(sub):
+    p = sub.add_parser("project", help="project an environment map onto SH and write the coefficients (JSON)",
+                       description="Project ENVMAP onto real SH up to --degree and write "
+                                   '{"degree", "method", "sampler", "samples", "convention", "coefficients"}.')
+    p.add_argument("envmap", metavar="ENVMAP", help="bundled name (see `shbench envmaps`), file path, cube:FILE or synthetic:NAME")
+    p.add_argument("--degree", "-L", type=int, required=True, help="SH degree l_max >= 0")
+    p.add_argument("--method", choices=METHODS, default="quadrature", help="exact quadrature (default) or Monte Carlo")
+    p.add_argument("--sampler", choices=SAMPLERS, default="uniform", help="MC sampler (default: uniform)")
+    p.add_argument("--samples", "-n", type=int, default=10_000, help="MC sample count (default: 10000)")
+    p.add_argument("--seed", type=int, default=0, help="MC seed (default: 0)")
+    p.add_argument("--sanitize", action="store_true", help="set NaN/Inf/negative texels to 0 instead of refusing")
+    p.add_argument("-o", "--output", help="JSON file to write (default: print to stdout)")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    from .. import backend
+    from ..envmap import load_environment
+    from ..io_utils import write_json_atomic
+    from ..projection import project
+
+    env = load_environment(args.envmap, sanitize=args.sanitize)
+    if args.method == "mc":
+        backend.ensure_variant()
+    coeffs = project(env, args.degree, method=args.method, sampler=args.sampler,
+                     n_samples=args.samples, seed=args.seed)
+    doc = coeffs.to_json()
+    doc["envmap"] = env.name
+    if args.method != "mc":
+        for key in ("sampler", "samples", "seed"):
+            doc[key] = None
+    if args.output:
+        write_json_atomic(args.output, doc)
+    else:
+        json.dump(doc, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    return 0

@@ -1,0 +1,87 @@
+"""Environment maps: loading, cubemaps, synthetic maps, the bundled HDRIs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+from .cubemap import CubeMap
+from .environment import Environment, bilinear_lookup
+from .io import environment_from_cubemap, load_cubemap, load_latlong, read_image, srgb_to_linear
+
+BUNDLED_DIR = Path(__file__).resolve().parents[2] / "envmaps"
+SYNTHETIC_NAMES = ("constant", "gradient-sky", "sun-disc", "sunsky")
+
+
+def bundled_names() -> list[str]:
+    """Names of the bundled HDRIs (``envmaps/*.exr``)."""
+    return sorted(p.stem for p in BUNDLED_DIR.glob("*.exr"))
+
+
+def load_environment(name_or_path, *, rotation=None, sanitize: bool = False, srgb: bool = True) -> Environment:
+    """An Environment from a bundled name, a ``synthetic:NAME``, a file, or ``cube:FILE``.
+
+    ``rotation`` (3, 3) is the emitter's ``to_world`` (local -> world).
+    """
+    spec = str(name_or_path)
+    if spec.startswith("synthetic:"):
+        from . import synthetic
+
+        kind = spec.split(":", 1)[1]
+        makers = {
+            "constant": synthetic.constant,
+            "gradient-sky": synthetic.gradient_sky,
+            "sun-disc": synthetic.sun_disc,
+            "sunsky": synthetic.sunsky,
+        }
+        if kind not in makers:
+            raise UserError(f"unknown synthetic envmap {kind!r}; choose one of {', '.join(makers)}")
+        env = makers[kind]()
+        return env if rotation is None else env.with_rotation(rotation)
+    if spec.startswith("cube:"):
+        path = spec.split(":", 1)[1]
+        cube = load_cubemap(path, srgb=srgb)
+        return environment_from_cubemap(cube, name=Path(path).stem, source=path, sanitize=sanitize, rotation=rotation)
+    if spec in bundled_names():
+        return load_latlong(BUNDLED_DIR / f"{spec}.exr", rotation=rotation, sanitize=sanitize, name=spec)
+    path = Path(spec)
+    if path.suffix == "" and not path.exists():
+        valid = ", ".join(bundled_names() + [f"synthetic:{n}" for n in SYNTHETIC_NAMES])
+        raise UserError(f"unknown envmap {spec!r}; give a file path or one of: {valid}")
+    return load_latlong(path, rotation=rotation, sanitize=sanitize, srgb=srgb)
+
+
+@dataclass(frozen=True)
+class EnvmapSummary:
+    name: str
+    width: int
+    height: int
+    peak: float
+    mean_radiance: float
+
+    @classmethod
+    def of(cls, env: Environment) -> "EnvmapSummary":
+        from ..conventions import rec709_luminance
+
+        lum = rec709_luminance(env.bitmap)
+        mean = float(rec709_luminance(env.mean_radiance()))
+        return cls(env.name, env.width, env.height, float(lum.max()), mean)
+
+
+__all__ = [
+    "BUNDLED_DIR",
+    "CubeMap",
+    "Environment",
+    "EnvmapSummary",
+    "bilinear_lookup",
+    "bundled_names",
+    "environment_from_cubemap",
+    "load_cubemap",
+    "load_environment",
+    "load_latlong",
+    "read_image",
+    "srgb_to_linear",
+]

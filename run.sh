@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# shbench set-up and entry points. Usage:
+#   bash run.sh main   - set up, then run the default sweep (report in reports/latest/)
+#   bash run.sh test   - set up, then run the test suite
+#   bash run.sh setup  - set up only (.venv with shbench installed, libLLVM >= 17)
+# Works on a fresh Debian machine with only Python >= 3.11: installs libllvm19
+# through apt-get when run as root, otherwise says what to install.
+set -euo pipefail
+cd "$(dirname "$0")"
+VENV=${SHBENCH_VENV:-.venv}
+PYTHON=${PYTHON:-python3}
+
+have_llvm() {
+    # drjit 1.5 needs libLLVM >= 17 (14-16 abort the process at the first kernel).
+    local lib
+    for lib in /usr/lib/*/libLLVM-{17,18,19,20,21}*.so* /usr/lib/llvm-{17,18,19,20,21}/lib/libLLVM*.so*; do
+        [ -e "$lib" ] && return 0
+    done
+    [ -n "${DRJIT_LIBLLVM_PATH:-}" ] && [ -e "$DRJIT_LIBLLVM_PATH" ]
+}
+
+setup_llvm() {
+    have_llvm && return 0
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        echo "run.sh: installing libllvm19 (drjit's LLVM back-end needs libLLVM >= 17)" >&2
+        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libllvm19 >/dev/null
+    fi
+    have_llvm || {
+        echo "run.sh: error: libLLVM >= 17 not found; install it (Debian: sudo apt-get install libllvm19) or set DRJIT_LIBLLVM_PATH" >&2
+        exit 1
+    }
+}
+
+setup_python() {
+    "$PYTHON" -c 'import sys; sys.exit(sys.version_info < (3, 11))' || {
+        echo "run.sh: error: Python >= 3.11 is required ($PYTHON is $("$PYTHON" --version 2>&1))" >&2; exit 1; }
+    if [ ! -x "$VENV/bin/python" ]; then
+        "$PYTHON" -m venv "$VENV" || {
+            echo "run.sh: error: cannot create a virtual environment; on Debian: apt-get install python3-venv" >&2; exit 1; }
+    fi
+    local stamp="$VENV/.shbench-installed"
+    if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+        "$VENV/bin/python" -m pip install -q --upgrade pip
+        "$VENV/bin/python" -m pip install -q -e ".[test,bench]"
+        touch "$stamp"
+    fi
+}
+
+setup() { setup_llvm; setup_python; }
+
+case "${1:-}" in
+    setup) setup ;;
+    main)  setup; shift; exec "$VENV/bin/shbench" sweep -o reports/latest "$@" ;;
+    test)  setup; shift; exec "$VENV/bin/python" -m pytest "$@" ;;
+    *) echo "usage: bash run.sh {main|test|setup} [extra arguments]" >&2; exit 2 ;;
+esac
