@@ -98,8 +98,12 @@ def texel_solid_angles(height: int, width: int) -> np.ndarray:
         raise ValueError("a lat-long map needs at least 2 rows")
     delta = np.pi / (height - 1)
     j = np.arange(height)
-    w = np.sin(j * delta) * 2.0 * (1.0 - np.cos(delta)) / delta
-    pole = 1.0 - np.sin(delta) / delta
+    w = np.sin(j * delta) * 4.0 * np.sin(0.5 * delta) ** 2 / delta  # 2 (1 - cos D) / D, stable
+    if delta < 0.1:  # 1 - sin(D)/D without cancellation
+        d2 = delta * delta
+        pole = d2 / 6 * (1 - d2 / 20 * (1 - d2 / 42 * (1 - d2 / 72)))
+    else:
+        pole = 1.0 - np.sin(delta) / delta
     w[0] = pole
     w[-1] = pole
     return w * (2.0 * np.pi / width)

@@ -60,6 +60,20 @@ class Environment:
     def with_rotation(self, to_world: np.ndarray) -> "Environment":
         return Environment(self.bitmap, to_world, self.name, self.source)
 
+    def mitsuba_bitmap(self):
+        """A ``mitsuba.Bitmap`` of exactly this bitmap (for the ``envmap`` emitter)."""
+        import mitsuba as mi
+
+        return mi.Bitmap(np.array(self.bitmap))
+
+    def mitsuba_to_world(self):
+        """``to_world`` as a ``mitsuba.ScalarTransform4f``."""
+        import mitsuba as mi
+
+        matrix = np.eye(4)
+        matrix[:3, :3] = self.to_world
+        return mi.ScalarTransform4f(matrix.tolist())
+
     def content_hash(self) -> str:
         """SHA-256 of the bitmap bytes, its shape and the rotation."""
         h = hashlib.sha256()
