@@ -13,7 +13,7 @@ import sys
 
 from .errors import UserError
 
-COMMANDS = ("project", "envmaps")
+COMMANDS = ("project", "envmaps", "render")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,329 @@
+"""Error metrics of an estimate against a noisy path-traced reference.
+
+All statistics are over the pixels of ``mask`` (the covered pixels), per RGB
+channel, for Rec.709 luminance, and pooled over RGB (the headline numbers).
+
+Noise debiasing. The reference y is a Monte Carlo estimate of the truth t
+with per-pixel variance sigma^2 (measured from two independent halves:
+``sigma^2 ~ (A - B)^2 / 4``). For an estimate x independent of that noise,
+``E[(x - y)^2] = (x - t)^2 + sigma^2``, so
+
+    mse_debiased = mean((x - y)^2 - sigma^2)
+
+is unbiased for the error against the truth; its standard error is the spread
+of the per-pixel terms over sqrt(M) (M covered pixels; channels of a pixel are
+averaged first because path-tracing noise is correlated across channels).
+``rel_rmse_debiased = sqrt(max(mse_debiased, 0)) / rms(y)`` and the noise floor
+``gt_noise_rel_rmse = sqrt(mean sigma^2) / rms(y)``: an estimate whose
+``rel_rmse`` is near the floor is indistinguishable from the truth at this spp.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .conventions import rec709_luminance
+
+LUMINANCE = np.array([0.212671, 0.715160, 0.072169])
+CHANNELS = ("r", "g", "b", "luminance")
+# relMSE = mean((x - y)^2 / (y^2 + eps)), eps relative to the mean squared
+# reference so the number does not depend on exposure (Rousselle et al. use an
+# absolute 1e-2 on images of unit scale).
+REL_MSE_EPSILON = 1e-2
+
+
+@dataclass(frozen=True)
+class ErrorStatistics:
+    """Errors of one channel (or of pooled RGB) over the covered pixels.
+
+    Attributes
+    ----------
+    mse, rmse, mae, max_error : float
+        Of x - y [image units, W m^-2 sr^-1].
+    rel_rmse : float
+        ||x - y|| / ||y||.
+    rel_mse : float
+        mean((x - y)^2 / (y^2 + eps mean(y^2))).
+    psnr : float
+        10 log10(peak^2 / mse) [dB], peak = max y (HDR).
+    noise_variance : float
+        mean sigma^2 of the reference (NaN when unknown).
+    mse_debiased, mse_debiased_stderr : float
+        mean((x - y)^2 - sigma^2) and its standard error.
+    rel_rmse_debiased : float
+        sqrt(max(mse_debiased, 0)) / rms(y).
+    gt_noise_rel_rmse : float
+        sqrt(noise_variance) / rms(y): the noise floor.
+    debiased_z : float
+        mse_debiased / mse_debiased_stderr: |z| < 3 means no error is
+        detectable above the reference's noise.
+    """
+
+    mse: float
+    rmse: float
+    rel_rmse: float
+    rel_mse: float
+    mae: float
+    max_error: float
+    psnr: float
+    noise_variance: float
+    mse_debiased: float
+    mse_debiased_stderr: float
+    rel_rmse_debiased: float
+    gt_noise_rel_rmse: float
+    debiased_z: float
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Every metric of one estimate; ``to_dict()`` is the ``metrics.json`` schema.
+
+    ``rgb`` pools the three channels (headline); ``channels`` has r, g, b and
+    luminance.
+    """
+
+    n_pixels: int
+    rgb: ErrorStatistics
+    channels: dict = field(default_factory=dict)
+    ssim: float = float("nan")
+    flip: float = float("nan")
+    negative_fraction: float = 0.0
+    tone_map_exposure: float = float("nan")
+
+    def __getattr__(self, name):
+        # headline numbers: metrics.rmse is metrics.rgb.rmse
+        if name != "rgb" and name in ErrorStatistics.__dataclass_fields__:
+            return getattr(self.rgb, name)
+        raise AttributeError(name)
+
+    def to_dict(self) -> dict:
+        out = {"n_pixels": self.n_pixels}
+        out.update(_clean(asdict(self.rgb)))
+        out.update({"ssim": _num(self.ssim), "flip": _num(self.flip),
+                    "negative_fraction": self.negative_fraction,
+                    "tone_map_exposure": _num(self.tone_map_exposure)})
+        out["channels"] = {k: _clean(asdict(v)) for k, v in self.channels.items()}
+        return out
+
+
+def _num(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _clean(d: dict) -> dict:
+    return {k: _num(v) for k, v in d.items()}
+
+
+def _validate(reference, estimate, mask, noise_variance):
+    y = np.asarray(reference, dtype=np.float64)
+    x = np.asarray(estimate, dtype=np.float64)
+    if y.ndim != 3 or y.shape[2] != 3:
+        raise ValueError(f"reference must be an (H, W, 3) image, got shape {y.shape}")
+    if x.shape != y.shape:
+        raise ValueError(f"estimate shape {x.shape} differs from reference shape {y.shape}")
+    m = np.ones(y.shape[:2], bool) if mask is None else np.asarray(mask, dtype=bool)
+    if m.shape != y.shape[:2]:
+        raise ValueError(f"mask must have shape {y.shape[:2]}, got {m.shape}")
+    if not m.any():
+        raise ValueError("mask selects no pixel: the shape covers none of the image")
+    var = None
+    if noise_variance is not None:
+        var = np.asarray(noise_variance, dtype=np.float64)
+        if var.shape != y.shape:
+            raise ValueError(f"noise_variance must have shape {y.shape}, got {var.shape}")
+    return y, x, m, var
+
+
+def error_statistics(y, x, var=None) -> ErrorStatistics:
+    """Statistics of estimate ``x`` vs reference ``y`` (M,) or (M, C); var like them or None.
+
+    With (M, C) inputs the channels are pooled (and averaged per pixel for the
+    standard error).
+    """
+    y = np.asarray(y, dtype=np.float64)
+    x = np.asarray(x, dtype=np.float64)
+    if y.ndim == 1:
+        y, x = y[:, None], x[:, None]
+        var = None if var is None else np.asarray(var, dtype=np.float64)[:, None]
+    diff = x - y
+    sq = diff * diff
+    mse = float(sq.mean())
+    mean_y2 = float((y * y).mean())
+    rms_y = math.sqrt(mean_y2)
+    peak = float(y.max())
+    eps = REL_MSE_EPSILON * mean_y2
+    rel_mse = float((sq / (y * y + eps)).mean()) if mean_y2 > 0 else float("nan")
+    rel = (lambda v: v / rms_y) if rms_y > 0 else (lambda v: float("nan"))
+    if var is None:
+        noise = debiased = stderr = z = floor = rel_deb = float("nan")
+    else:
+        per_pixel = (sq - var).mean(axis=1)
+        noise = float(var.mean())
+        debiased = float(per_pixel.mean())
+        n = per_pixel.shape[0]
+        stderr = float(per_pixel.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
+        z = debiased / stderr if stderr > 0 else float("nan")
+        floor = rel(math.sqrt(noise))
+        rel_deb = rel(math.sqrt(max(debiased, 0.0)))
+    return ErrorStatistics(
+        mse=mse,
+        rmse=math.sqrt(mse),
+        rel_rmse=rel(math.sqrt(mse)),
+        rel_mse=rel_mse,
+        mae=float(np.abs(diff).mean()),
+        max_error=float(np.abs(diff).max()),
+        psnr=10.0 * math.log10(peak * peak / mse) if mse > 0 and peak > 0 else float("inf"),
+        noise_variance=noise,
+        mse_debiased=debiased,
+        mse_debiased_stderr=stderr,
+        rel_rmse_debiased=rel_deb,
+        gt_noise_rel_rmse=floor,
+        debiased_z=z,
+    )
+
+
+def tone_map(image, exposure: float) -> np.ndarray:
+    """Display image (..., 3) in [0, 1]: Reinhard ``x / (1 + x)`` of ``exposure * image``, sRGB-encoded.
+
+    Negative values (SH ringing) clip to black.
+    """
+    x = np.maximum(np.asarray(image, dtype=np.float64) * exposure, 0.0)
+    x = x / (1.0 + x)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def default_exposure(reference, mask) -> float:
+    """Exposure putting the reference's mean covered luminance at Reinhard 0.5 (1 / mean)."""
+    lum = rec709_luminance(np.asarray(reference, dtype=np.float64))[np.asarray(mask, bool)]
+    mean = float(lum.mean()) if lum.size else 0.0
+    return 1.0 / mean if mean > 0 else 1.0
+
+
+def ssim_masked(reference, estimate, mask, exposure: float) -> float:
+    """Mean SSIM (scikit-image, 7x7 window) of the tone-mapped images over ``mask``.
+
+    Pixels outside the mask are set to black in both images so the silhouette
+    does not count.
+    """
+    from skimage.metrics import structural_similarity
+
+    m = np.asarray(mask, bool)
+    a = np.where(m[..., None], tone_map(reference, exposure), 0.0)
+    b = np.where(m[..., None], tone_map(estimate, exposure), 0.0)
+    if min(m.shape) < 7:
+        return float("nan")
+    _, smap = structural_similarity(a, b, channel_axis=2, data_range=1.0, full=True)
+    return float(smap.mean(axis=2)[m].mean())
+
+
+def flip_masked(reference, estimate, mask) -> float:
+    """Mean HDR-FLIP (``flip-evaluator``) over ``mask``; outside the mask both are black."""
+    import flip_evaluator
+
+    m = np.asarray(mask, bool)
+    ref = np.ascontiguousarray(np.where(m[..., None], reference, 0.0), dtype=np.float32)
+    test = np.ascontiguousarray(np.where(m[..., None], np.maximum(estimate, 0.0), 0.0), dtype=np.float32)
+    error_map, _, _ = flip_evaluator.evaluate(ref, test, "HDR")
+    error_map = np.asarray(error_map)
+    if error_map.ndim == 3:
+        error_map = error_map[..., 0]
+    return float(error_map[m].mean())
+
+
+def compute_metrics(reference, estimate, mask=None, noise_variance=None, *, luminance_noise_variance=None,
+                    perceptual: bool = True, exposure: float | None = None) -> Metrics:
+    """All metrics of ``estimate`` against ``reference`` over ``mask``.
+
+    Parameters
+    ----------
+    reference : ndarray (H, W, 3)
+        Linear HDR reference (the GT mean image).
+    estimate : ndarray (H, W, 3)
+        Linear HDR image being judged (e.g. the SH render).
+    mask : ndarray (H, W) bool, optional
+        Pixels to judge (default all). Use ``gt.mask & gbuffer.mask``.
+    noise_variance : ndarray (H, W, 3), optional
+        Per-pixel variance of ``reference`` (``GroundTruth.variance``); enables
+        the debiased statistics and the noise floor.
+    luminance_noise_variance : ndarray (H, W), optional
+        Per-pixel variance of the reference's luminance
+        (``GroundTruth.luminance_variance``). When omitted but
+        ``noise_variance`` is given, channels are assumed fully correlated
+        (``(sum_c w_c sigma_c)^2``, an upper bound).
+    perceptual : bool
+        Compute SSIM and FLIP (slower; off for quick sweeps).
+    exposure : float, optional
+        Tone-mapping exposure for SSIM; default :func:`default_exposure`.
+
+    Returns
+    -------
+    Metrics
+    """
+    y, x, m, var = _validate(reference, estimate, mask, noise_variance)
+    ym, xm = y[m], x[m]
+    vm = None if var is None else var[m]
+    stats = {"rgb": error_statistics(ym, xm, vm)}
+    channels = {}
+    for c, name in enumerate("rgb"):
+        channels[name] = error_statistics(ym[:, c], xm[:, c], None if vm is None else vm[:, c])
+    lum_var = None
+    if luminance_noise_variance is not None:
+        lum_var = np.asarray(luminance_noise_variance, dtype=np.float64)[m]
+    elif vm is not None:
+        lum_var = (np.sqrt(vm) @ LUMINANCE) ** 2
+    channels["luminance"] = error_statistics(ym @ LUMINANCE, xm @ LUMINANCE, lum_var)
+    negative = float(np.mean(np.any(xm < 0.0, axis=1)))
+    exposure = default_exposure(y, m) if exposure is None else float(exposure)
+    ssim = flip = float("nan")
+    if perceptual:
+        ssim = ssim_masked(y, x, m, exposure)
+        flip = flip_masked(y, x, m)
+    return Metrics(int(m.sum()), stats["rgb"], channels, ssim, flip, negative, exposure)
+
+
+def compare_to_ground_truth(ground_truth, estimate, mask=None, **kwargs) -> Metrics:
+    """:func:`compute_metrics` against a :class:`~harness.render.GroundTruth` (its mask, variance)."""
+    m = ground_truth.mask if mask is None else (np.asarray(mask, bool) & ground_truth.mask)
+    return compute_metrics(ground_truth.image, estimate, m, ground_truth.variance,
+                           luminance_noise_variance=ground_truth.luminance_variance, **kwargs)
+
+
+@dataclass(frozen=True)
+class ErrorMaps:
+    """Per-pixel error images; zero outside the mask.
+
+    Attributes
+    ----------
+    signed : ndarray (H, W, 3) float32
+        estimate - reference.
+    absolute : ndarray (H, W) float32
+        |luminance(estimate) - luminance(reference)|.
+    relative : ndarray (H, W) float32
+        absolute / (luminance(reference) + 1e-2 mean luminance).
+    debiased_squared : ndarray (H, W) float32
+        mean over channels of (x - y)^2 - sigma^2 (NaN-free; zeros without variance).
+    """
+
+    signed: np.ndarray
+    absolute: np.ndarray
+    relative: np.ndarray
+    debiased_squared: np.ndarray
+
+
+def error_maps(reference, estimate, mask=None, noise_variance=None) -> ErrorMaps:
+    """Per-pixel error maps of ``estimate`` against ``reference``."""
+    y, x, m, var = _validate(reference, estimate, mask, noise_variance)
+    signed = np.where(m[..., None], x - y, 0.0)
+    ly, lx = y @ LUMINANCE, x @ LUMINANCE
+    absolute = np.where(m, np.abs(lx - ly), 0.0)
+    scale = 1e-2 * float(ly[m].mean()) if m.any() else 0.0
+    relative = np.where(m, absolute / (np.abs(ly) + scale + 1e-30), 0.0)
+    deb = (signed * signed).mean(axis=2)
+    if var is not None:
+        deb = np.where(m, deb - var.mean(axis=2), 0.0)
+    return ErrorMaps(signed.astype(np.float32), absolute.astype(np.float32), relative.astype(np.float32),
+                     deb.astype(np.float32))
