@@ -13,7 +13,7 @@ import sys
 
 from .errors import UserError
 
-COMMANDS = ("project", "envmaps", "render")
+COMMANDS = ("project", "envmaps", "render", "sweep", "report")
 
 
 def build_parser() -> argparse.ArgumentParser:

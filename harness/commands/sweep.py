@@ -1,0 +1,37 @@
+"""``shbench sweep``: run a sweep and write its report folder."""
+
+from __future__ import annotations
+
+
+def add_parser(sub):
+    p = sub.add_parser("sweep", help="run a sweep (default: configs/default-sweep.toml) and write a report folder",
+                       description="Run envmaps x scenes x degrees x methods x samples x seeds and write "
+                                   "results.csv, results.json, images/, report.html and summary.md.")
+    p.add_argument("config", nargs="?", metavar="CONFIG", help="sweep TOML (default: the default sweep)")
+    p.add_argument("-o", "--output", default="reports/latest", help="results folder (default: reports/latest)")
+    p.add_argument("--resume", action="store_true", help="keep finished points of an interrupted run in -o")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    p.add_argument("--variant", help="override ground_truth.variant (auto, llvm_ad_rgb, cuda_ad_rgb, scalar_rgb)")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    from dataclasses import replace
+
+    from ..sweep import load_config, run_sweep
+
+    config = load_config(args.config)
+    if args.variant:
+        from ..backend import VARIANTS
+        from ..errors import UserError
+
+        if args.variant not in VARIANTS:
+            raise UserError(f"unknown variant {args.variant!r}; choose one of {', '.join(VARIANTS)}")
+        config = replace(config, ground_truth=replace(config.ground_truth, variant=args.variant))
+    result = run_sweep(config, args.output, resume=args.resume, progress=not args.quiet)
+    if not args.quiet:
+        print((result.output / "summary.md").read_text())
+    print(f"wrote {result.output}/report.html ({len(result.rows)} points, {result.seconds:.1f} s; "
+          f"{result.units_run} units run, {result.units_resumed} resumed)")
+    return 0

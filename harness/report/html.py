@@ -1,0 +1,185 @@
+"""``report.html``: one self-contained page (every image inline, no external URL)."""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..io_utils import write_text_atomic
+from ..sweep.results import read_csv, read_results_json
+from . import plots
+from .images import colorbar_png, mosaic, png_bytes
+from .summary import format_cell, markdown, summary_table
+
+STYLE = """
+body{font-family:system-ui,sans-serif;margin:24px auto;max-width:1500px;color:#222;padding:0 16px}
+h1{font-size:1.6em}h2{margin-top:1.6em;border-bottom:1px solid #ddd}
+table{border-collapse:collapse;font-size:.85em;margin:8px 0}
+td,th{border:1px solid #ccc;padding:3px 7px;text-align:right}th{background:#f3f3f3}
+td.l,th.l{text-align:left}img{max-width:100%;image-rendering:pixelated}
+figure{margin:12px 0}figcaption{font-size:.85em;color:#555}
+.grid{display:flex;gap:18px;flex-wrap:wrap;align-items:flex-start}
+details{margin:6px 0}code{background:#f6f6f6;padding:0 3px}
+"""
+
+
+def _data_uri(png: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+
+
+def _img(png: bytes, alt: str, width: int | None = None) -> str:
+    w = f' width="{width}"' if width else ""
+    return f'<img src="{_data_uri(png)}" alt="{html.escape(alt)}"{w}>'
+
+
+def _figure(png: bytes | None, caption: str) -> str:
+    if png is None:
+        return ""
+    return f"<figure>{_img(png, caption)}<figcaption>{html.escape(caption)}</figcaption></figure>"
+
+
+def _load_png(path: Path):
+    from PIL import Image
+
+    if not path.is_file():
+        return None
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB"))
+
+
+def _grid_models_envmaps(images: Path, scenes, envmaps, degree: int):
+    tiles = []
+    for env in envmaps:
+        row = []
+        for scene in scenes:
+            base = f"{scene}__{env}"
+            row += [_load_png(images / f"{base}__gt.png"),
+                    _load_png(images / f"{base}__q-none__L{degree}.png"),
+                    _load_png(images / f"{base}__q-none__L{degree}__error.png")]
+        tiles.append(row)
+    if all(t is None for r in tiles for t in r):
+        return None
+    return png_bytes(mosaic(tiles))
+
+
+def _grid_samples_degrees(images: Path, scene, env, sampler, window, counts, degrees, error: bool):
+    suffix = "__error" if error else ""
+    base = f"{scene}__{env}"
+    rows = [[_load_png(images / f"{base}__q-none__L{d}{suffix}.png") for d in degrees]]
+    rows += [[_load_png(images / f"{base}__mc-{sampler}-{window}-N{n}__L{d}{suffix}.png") for d in degrees] for n in counts]
+    if all(t is None for r in rows for t in r):
+        return None
+    return png_bytes(mosaic(rows))
+
+
+def _table(header, rows, left=2) -> str:
+    out = ["<table><tr>" + "".join(f'<th class="{"l" if i < left else ""}">{html.escape(h)}</th>' for i, h in enumerate(header)) + "</tr>"]
+    for r in rows:
+        out.append("<tr>" + "".join(f'<td class="{"l" if i < left else ""}">{html.escape(format_cell(v))}</td>'
+                                    for i, v in enumerate(r)) + "</tr>")
+    out.append("</table>")
+    return "\n".join(out)
+
+
+def _bench_section(folder: Path) -> str:
+    path = folder / "bench.json"
+    if not path.is_file():
+        return ""
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return ""
+    from ..bench.report import bench_table  # optional: only when a bench was run
+
+    header, rows = bench_table(doc)
+    body = "<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in header) + "</tr>"
+    for r in rows:
+        body += "<tr>" + "".join(f"<td>{html.escape(str(v))}</td>" for v in r) + "</tr>"
+    return f"<h2>Performance (<code>shbench bench</code>)</h2>{body}</table>"
+
+
+def build_html(folder) -> str:
+    folder = Path(folder)
+    rows = read_csv(folder / "results.csv")
+    doc = read_results_json(folder / "results.json")
+    prov, groups = doc["provenance"], doc.get("groups", {})
+    config = prov["config"]
+    scenes, envmaps = config["scenes"], config["envmaps"]
+    images = folder / "images"
+    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>shbench: {html.escape(config['name'])}</title>"
+             f"<style>{STYLE}</style></head><body>",
+             f"<h1>shbench sweep <code>{html.escape(config['name'])}</code></h1>",
+             f"<p>{len(rows)} points &middot; {len(scenes)} scene(s) &times; {len(envmaps)} envmap(s) &middot; "
+             f"degrees {min(config['degrees'])}–{max(config['degrees'])} &middot; GT {config['ground_truth']['spp']} spp "
+             f"{html.escape(config['ground_truth']['sampler'])}, max_depth {config['ground_truth']['max_depth']}, "
+             f"{config['ground_truth']['resolution']}² px &middot; variant {html.escape(str(prov['variant']))} &middot; "
+             f"{doc['timings']['total_seconds']:.1f} s</p>",
+             "<p>Error = relative RMS error of the SH-shaded image against the Mitsuba path-traced ground truth "
+             "over fully covered pixels, <b>noise-debiased</b>: sqrt(max(MSE − σ², 0)) / rms(GT), σ² measured from two "
+             "independent half renders. The GT noise floor (σ / rms(GT)) is drawn wherever errors are: values "
+             "near it are not resolved.</p>"]
+    header, table = summary_table(rows, groups)
+    parts += ["<h2>Summary</h2>", _table(header, table)]
+    for scene in scenes:
+        parts.append(f"<h2>{html.escape(scene)}</h2>")
+        parts.append(_figure(plots.error_vs_degree(rows, groups, scene),
+                             f"{scene}: quadrature error vs SH degree per envmap, with the GT noise floor and the "
+                             "Ramamoorthi–Hanrahan clamped-cosine truncation bound (directional light, relative RMS)."))
+        parts.append(_figure(plots.error_vs_samples(rows, scene),
+                             f"{scene}: MC error vs sample count N, per sampler and degree; the dashed line has "
+                             "slope N^-1/2, dotted lines are the quadrature errors (N → ∞)."))
+        parts.append(_figure(plots.error_vs_samples(rows, scene, "coeff_rel_error"),
+                             f"{scene}: relative error of the MC coefficients against the exact quadrature (no GT involved)."))
+        parts.append(_figure(plots.window_tradeoff(rows, scene),
+                             f"{scene}: windows – error (top) against the minimum irradiance over the sphere (bottom)."))
+    degrees = config.get("image_degrees") or []
+    if degrees:
+        parts.append("<h2>Images: GT | SH | error</h2>")
+        parts.append(f"<p>Error heat map legend: {_img(colorbar_png(), 'error colour bar', 260)}</p>")
+        for degree in sorted({degrees[0], degrees[-1]} | ({2} & set(degrees))):
+            png = _grid_models_envmaps(images, scenes, envmaps, degree)
+            if png:
+                parts.append(_figure(png, f"Quadrature, degree {degree}: rows = envmaps ({', '.join(envmaps)}); "
+                                          f"columns = GT | SH | error for each scene ({', '.join(scenes)})."))
+        samplers = config.get("samplers") or []
+        if samplers:
+            counts = config["samples"]
+            window = (config.get("mc_windows") or ["none"])[0]
+            parts.append(f"<h3>Samples × degrees ({html.escape(samplers[0])}, seed {config['seeds'][0]})</h3>")
+            for scene in scenes:
+                for env in envmaps:
+                    sh = _grid_samples_degrees(images, scene, env, samplers[0], window, counts, degrees, False)
+                    err = _grid_samples_degrees(images, scene, env, samplers[0], window, counts, degrees, True)
+                    if sh is None:
+                        continue
+                    cap = (f"rows: quadrature, then N = {', '.join(map(str, counts))}; columns: degree "
+                           f"{', '.join(map(str, degrees))}")
+                    parts.append(f"<details{' open' if (scene, env) == (scenes[0], envmaps[0]) else ''}>"
+                                 f"<summary>{html.escape(scene)} / {html.escape(env)}</summary><div class='grid'>"
+                                 f"{_figure(sh, 'SH images: ' + cap)}{_figure(err, 'error maps: ' + cap)}</div></details>")
+    parts.append(_bench_section(folder))
+    p = prov
+    parts.append("<h2>Provenance</h2><table>" + "".join(
+        f"<tr><th class='l'>{html.escape(k)}</th><td class='l'>{html.escape(str(v))}</td></tr>"
+        for k, v in [("shbench", p.get("harness_version")), ("git commit", p.get("git_commit")),
+                     ("mitsuba", p.get("mitsuba")), ("drjit", p.get("drjit")), ("libLLVM", p.get("llvm")),
+                     ("variant", p.get("variant")), ("machine", p.get("machine")), ("config hash", p.get("config_hash"))])
+        + "</table>")
+    parts.append("</body></html>")
+    return "\n".join(x for x in parts if x)
+
+
+def write_report(folder) -> Path:
+    """(Re)write ``report.html`` and ``summary.md`` of a results folder."""
+    folder = Path(folder)
+    doc = read_results_json(folder / "results.json")
+    rows = read_csv(folder / "results.csv")
+    write_text_atomic(folder / "summary.md", markdown(rows, doc.get("groups", {}), doc["provenance"]["config"]["name"],
+                                                      doc["provenance"]))
+    page = build_html(folder)
+    write_text_atomic(folder / "report.html", page)
+    return folder / "report.html"

@@ -1,0 +1,158 @@
+"""Matplotlib figures of a sweep, returned as PNG bytes."""
+
+from __future__ import annotations
+
+import io
+import math
+from collections import defaultdict
+
+import numpy as np
+
+from ..sh.convolution import truncation_bound
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    _plt().close(fig)
+    return buf.getvalue()
+
+
+def _finite(v):
+    return v is not None and isinstance(v, float) and math.isfinite(v) and v > 0
+
+
+def _shown_degrees(degrees):
+    wanted = [d for d in degrees if d in (0, 1, 2, 4, 8)]
+    if max(degrees) not in wanted:
+        wanted.append(max(degrees))
+    return wanted
+
+
+def error_vs_samples(rows, scene: str, metric: str = "rel_rmse_debiased") -> bytes | None:
+    """Log-log error vs N: rows = envmaps, columns = samplers, a line per degree (median, min-max band)."""
+    mc = [r for r in rows if r["method"] == "mc" and r["scene"] == scene and r["window"] == "none"]
+    if not mc:
+        return None
+    plt = _plt()
+    envmaps = list(dict.fromkeys(r["envmap"] for r in mc))
+    samplers = list(dict.fromkeys(r["sampler"] for r in mc))
+    degrees = _shown_degrees(sorted({r["degree"] for r in mc}))
+    quad = {(r["envmap"], r["degree"]): r[metric] for r in rows
+            if r["method"] == "quadrature" and r["scene"] == scene and r["window"] == "none"}
+    fig, axes = plt.subplots(len(envmaps), len(samplers), figsize=(3.1 * len(samplers), 2.5 * len(envmaps)),
+                             squeeze=False, sharex=True)
+    colors = plt.cm.viridis(np.linspace(0, 0.9, len(degrees)))
+    for i, env in enumerate(envmaps):
+        for j, sampler in enumerate(samplers):
+            ax = axes[i, j]
+            for color, degree in zip(colors, degrees):
+                by_n = defaultdict(list)
+                for r in mc:
+                    if r["envmap"] == env and r["sampler"] == sampler and r["degree"] == degree and _finite(r[metric]):
+                        by_n[r["n_samples"]].append(r[metric])
+                if not by_n:
+                    continue
+                ns = sorted(by_n)
+                med = [np.median(by_n[n]) for n in ns]
+                ax.fill_between(ns, [min(by_n[n]) for n in ns], [max(by_n[n]) for n in ns], color=color, alpha=0.2)
+                ax.plot(ns, med, "o-", color=color, ms=3, lw=1.2, label=f"L={degree}")
+                if _finite(quad.get((env, degree))):
+                    ax.axhline(quad[(env, degree)], color=color, ls=":", lw=0.8)
+                if degree == degrees[-1] and len(ns) > 1:
+                    ref = med[0] * (np.array(ns, float) / ns[0]) ** -0.5
+                    ax.plot(ns, ref, "k--", lw=0.8, label="N^-1/2" if (i, j) == (0, 0) else None)
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.grid(True, which="both", alpha=0.25)
+            if i == 0:
+                ax.set_title(sampler, fontsize=9)
+            if j == 0:
+                ax.set_ylabel(f"{env}\n{metric}", fontsize=8)
+            if i == len(envmaps) - 1:
+                ax.set_xlabel("MC samples N", fontsize=8)
+            ax.tick_params(labelsize=7)
+    axes[0, 0].legend(fontsize=6, loc="upper right")
+    fig.suptitle(f"{scene}: error vs sample count (median and min-max over seeds; dotted: quadrature)", fontsize=10)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def error_vs_degree(rows, groups: dict, scene: str, metric: str = "rel_rmse_debiased") -> bytes | None:
+    """Error vs degree per envmap: quadrature per window, best MC, GT noise floor, R&H bound."""
+    q = [r for r in rows if r["method"] == "quadrature" and r["scene"] == scene]
+    if not q:
+        return None
+    plt = _plt()
+    envmaps = list(dict.fromkeys(r["envmap"] for r in q))
+    windows = list(dict.fromkeys(r["window"] for r in q))
+    n_cols = min(len(envmaps), 5)
+    n_rows = math.ceil(len(envmaps) / n_cols)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(3.2 * n_cols, 2.8 * n_rows), squeeze=False)
+    for k, env in enumerate(envmaps):
+        ax = axes[k // n_cols, k % n_cols]
+        for window in windows:
+            pts = sorted((r["degree"], r[metric]) for r in q if r["envmap"] == env and r["window"] == window and _finite(r[metric]))
+            if pts:
+                ax.plot(*zip(*pts), "o-" if window == "none" else ".--", ms=3, lw=1.2 if window == "none" else 0.9,
+                        label=f"quadrature ({window})" if window != "none" else "quadrature")
+        degrees = sorted({r["degree"] for r in q})
+        bound = [truncation_bound(d) for d in degrees]
+        ax.plot(degrees, bound, "k:", lw=1, label="R&H clamped-cosine bound")
+        floor = groups.get(f"{scene} / {env}", {}).get("gt_noise_rel_rmse")
+        if floor:
+            ax.axhline(floor, color="tab:red", lw=1, ls="-.", label="GT noise floor")
+        ax.set_yscale("log")
+        ax.set_title(env, fontsize=9)
+        ax.set_xlabel("SH degree L", fontsize=8)
+        ax.set_ylabel(metric, fontsize=8)
+        ax.grid(True, which="both", alpha=0.25)
+        ax.tick_params(labelsize=7)
+    for k in range(len(envmaps), n_rows * n_cols):
+        axes[k // n_cols, k % n_cols].axis("off")
+    axes[0, 0].legend(fontsize=6)
+    fig.suptitle(f"{scene}: error vs SH degree", fontsize=10)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def window_tradeoff(rows, scene: str) -> bytes | None:
+    """Per envmap: error and min irradiance vs degree for each window."""
+    q = [r for r in rows if r["method"] == "quadrature" and r["scene"] == scene]
+    windows = list(dict.fromkeys(r["window"] for r in q))
+    if len(windows) < 2:
+        return None
+    plt = _plt()
+    envmaps = list(dict.fromkeys(r["envmap"] for r in q))
+    fig, axes = plt.subplots(2, len(envmaps), figsize=(3.0 * len(envmaps), 5.0), squeeze=False, sharex=True)
+    for k, env in enumerate(envmaps):
+        for window in windows:
+            pts = sorted((r["degree"], r["rel_rmse_debiased"], r["sphere_min_irradiance_rel"])
+                         for r in q if r["envmap"] == env and r["window"] == window)
+            if not pts:
+                continue
+            d, e, m = zip(*pts)
+            axes[0, k].plot(d, e, ".-", lw=1, label=window)
+            axes[1, k].plot(d, m, ".-", lw=1, label=window)
+        axes[0, k].set_yscale("log")
+        axes[0, k].set_title(env, fontsize=9)
+        axes[1, k].axhline(0, color="k", lw=0.6)
+        axes[1, k].set_xlabel("SH degree L", fontsize=8)
+        for ax in axes[:, k]:
+            ax.grid(True, alpha=0.25)
+            ax.tick_params(labelsize=7)
+    axes[0, 0].set_ylabel("rel_rmse_debiased", fontsize=8)
+    axes[1, 0].set_ylabel("min E / mean E (sphere)", fontsize=8)
+    axes[0, 0].legend(fontsize=6)
+    fig.suptitle(f"{scene}: windowing - error cost vs ringing (negative irradiance)", fontsize=10)
+    fig.tight_layout()
+    return _png(fig)

@@ -1,0 +1,250 @@
+"""Sweep definitions: a TOML file (or keyword arguments) validated into a dataclass.
+
+Example (``configs/default-sweep.toml``)::
+
+    name = "default"
+    envmaps = ["city", "courtyard", "forest", "studio", "sunset"]
+    scenes = ["sphere", "torus"]
+    degrees = [0, 1, 2, 3, 4, 5, 6, 7, 8]
+    seeds = 8                      # MC repeats: seeds 0..7 (or a list)
+
+    [quadrature]
+    enabled = true
+    windows = ["none", "hann", "lanczos", "laplacian", "auto"]
+
+    [mc]
+    samplers = ["uniform", "stratified", "sobol", "importance"]
+    samples = [100, 1000, 10000, 100000]
+    windows = ["none"]
+
+    [ground_truth]
+    spp = 256
+    sampler = "multijitter"
+    max_depth = 2
+    resolution = 64
+    seed = 0
+
+    [report]
+    image_degrees = [0, 1, 2, 4, 8]
+    perceptual = "quadrature"      # which points get SSIM/FLIP
+
+Every key is checked: an unknown key, a wrong type or an out-of-range value is
+a :class:`UserError` naming the key and the file (and the line for TOML syntax).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+
+from ..errors import UserError
+from ..projection import MAX_SAMPLES, SAMPLERS
+from ..sh.basis import MAX_DEGREE
+
+CONFIGS_DIR = Path(__file__).resolve().parents[2] / "configs"
+DEFAULT_CONFIG = CONFIGS_DIR / "default-sweep.toml"
+GT_SAMPLERS = ("multijitter", "stratified", "ldsampler", "orthogonal", "independent")
+PERCEPTUAL = ("none", "quadrature", "first-seed", "all")
+
+
+@dataclass(frozen=True)
+class GroundTruthConfig:
+    """Path-tracer settings shared by every group of a sweep."""
+
+    spp: int = 256
+    sampler: str = "multijitter"
+    max_depth: int = 2
+    resolution: int = 64
+    seed: int = 0
+    variant: str = "auto"
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """envmaps x scenes x degrees x methods x samples x seeds x windows.
+
+    Attributes
+    ----------
+    envmaps, scenes : names or paths
+    degrees : SH degrees evaluated; projection runs once at max(degrees).
+    quadrature : include the exact quadrature method.
+    samplers : MC samplers (empty: no MC).
+    samples : MC sample counts, nested in one pass per (sampler, seed).
+    seeds : MC seeds (repeats).
+    windows : SH windowing applied before shading ("none" = plain truncation).
+    ground_truth : GroundTruthConfig
+    image_degrees : degrees for which the report stores GT | SH | error images.
+    perceptual : {"none", "quadrature", "first-seed", "all"}
+        Which points get SSIM and FLIP (12 ms a point at 64^2): none; quadrature
+        points; those and MC points of the first seed; every point.
+    mc_windows : windows applied to MC coefficients (``windows`` is for quadrature).
+    """
+
+    name: str = "sweep"
+    envmaps: tuple[str, ...] = ("city", "courtyard", "forest", "studio", "sunset")
+    scenes: tuple[str, ...] = ("sphere", "torus")
+    degrees: tuple[int, ...] = tuple(range(9))
+    quadrature: bool = True
+    samplers: tuple[str, ...] = SAMPLERS
+    samples: tuple[int, ...] = (100, 1000, 10_000, 100_000)
+    seeds: tuple[int, ...] = tuple(range(8))
+    windows: tuple[str, ...] = ("none",)
+    ground_truth: GroundTruthConfig = field(default_factory=GroundTruthConfig)
+    image_degrees: tuple[int, ...] = (0, 1, 2, 4, 8)
+    perceptual: str = "quadrature"
+    mc_windows: tuple[str, ...] = ("none",)
+
+    def __post_init__(self):
+        validate(self)
+
+    @property
+    def max_degree(self) -> int:
+        return max(self.degrees)
+
+    def to_dict(self) -> dict:
+        return json.loads(json.dumps(asdict(self)))
+
+    def config_hash(self) -> str:
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+    def with_overrides(self, **changes) -> "SweepConfig":
+        return replace(self, **changes)
+
+
+def _int_list(value, key, lo, hi):
+    if isinstance(value, bool) or not isinstance(value, (int, list, tuple)):
+        raise UserError(f"{key} must be an integer or a list of integers, got {value!r}")
+    values = list(value) if isinstance(value, (list, tuple)) else None
+    if values is None:
+        raise UserError(f"{key} must be a list of integers, got {value!r}")
+    if not values:
+        raise UserError(f"{key} must not be empty")
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise UserError(f"{key} entries must be integers in [{lo}, {hi}], got {v!r}")
+    return tuple(sorted(set(values)))
+
+
+def _names(value, key, allowed=None):
+    if isinstance(value, str) or not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+        raise UserError(f"{key} must be a list of strings, got {value!r}")
+    if allowed is not None:
+        for v in value:
+            if v not in allowed:
+                raise UserError(f"unknown {key[:-1] if key.endswith('s') else key} {v!r} in {key}; "
+                                f"choose from {', '.join(allowed)}")
+    return tuple(dict.fromkeys(value))
+
+
+def validate(c: SweepConfig) -> None:
+    from ..sh import windows as sh_windows
+
+    if not isinstance(c.name, str) or not c.name:
+        raise UserError("name must be a non-empty string")
+    object.__setattr__(c, "envmaps", _names(c.envmaps, "envmaps"))
+    object.__setattr__(c, "scenes", _names(c.scenes, "scenes"))
+    if not c.envmaps or not c.scenes:
+        raise UserError("a sweep needs at least one envmap and one scene")
+    object.__setattr__(c, "degrees", _int_list(c.degrees, "degrees", 0, MAX_DEGREE))
+    object.__setattr__(c, "samplers", _names(c.samplers, "mc.samplers", SAMPLERS))
+    if c.samplers:
+        object.__setattr__(c, "samples", _int_list(c.samples, "mc.samples", 1, MAX_SAMPLES))
+        object.__setattr__(c, "seeds", _int_list(c.seeds, "seeds", 0, 2**31 - 1))
+    if not isinstance(c.quadrature, bool):
+        raise UserError(f"quadrature.enabled must be true or false, got {c.quadrature!r}")
+    if not c.quadrature and not c.samplers:
+        raise UserError("nothing to sweep: enable quadrature or list MC samplers")
+    object.__setattr__(c, "windows", _names(c.windows, "quadrature.windows", sh_windows.WINDOW_NAMES))
+    object.__setattr__(c, "mc_windows", _names(c.mc_windows, "mc.windows", sh_windows.WINDOW_NAMES))
+    if c.perceptual not in PERCEPTUAL:
+        raise UserError(f"report.perceptual must be one of {', '.join(PERCEPTUAL)}, got {c.perceptual!r}")
+    object.__setattr__(c, "image_degrees", tuple(d for d in _int_list(c.image_degrees or [0], "report.image_degrees", 0, MAX_DEGREE) if d in c.degrees) if c.image_degrees else ())
+    g = c.ground_truth
+    if not isinstance(g, GroundTruthConfig):
+        raise UserError("ground_truth must be a table")
+    for key, lo in (("spp", 2), ("resolution", 1)):
+        v = getattr(g, key)
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise UserError(f"ground_truth.{key} must be an integer >= {lo}, got {v!r}")
+    if g.spp % 2:
+        raise UserError(f"ground_truth.spp must be even (two independent halves), got {g.spp}")
+    if g.resolution > 4096:
+        raise UserError(f"ground_truth.resolution must be <= 4096, got {g.resolution}")
+    if g.sampler not in GT_SAMPLERS:
+        raise UserError(f"unknown ground_truth.sampler {g.sampler!r}; choose from {', '.join(GT_SAMPLERS)}")
+    if isinstance(g.max_depth, bool) or not isinstance(g.max_depth, int) or not (g.max_depth == -1 or g.max_depth >= 1):
+        raise UserError(f"ground_truth.max_depth must be -1 or >= 1, got {g.max_depth!r}")
+
+
+_TOP_KEYS = {"name", "envmaps", "scenes", "degrees", "seeds", "quadrature", "mc", "ground_truth", "report"}
+_TABLE_KEYS = {
+    "quadrature": {"enabled", "windows"},
+    "mc": {"samplers", "samples", "windows"},
+    "ground_truth": {f.name for f in fields(GroundTruthConfig)},
+    "report": {"image_degrees", "perceptual"},
+}
+
+
+def _check_keys(table: dict, allowed: set, where: str, source: str):
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise UserError(f"{source}: unknown key {where}{unknown[0]!r}; valid keys: {', '.join(sorted(allowed))}")
+
+
+def from_dict(doc: dict, source: str = "config") -> SweepConfig:
+    """Build a SweepConfig from a parsed TOML document."""
+    _check_keys(doc, _TOP_KEYS, "", source)
+    for table in _TABLE_KEYS:
+        if table in doc and not isinstance(doc[table], dict):
+            raise UserError(f"{source}: [{table}] must be a table")
+        _check_keys(doc.get(table, {}), _TABLE_KEYS[table], f"{table}.", source)
+    kwargs = {}
+    for key in ("name", "envmaps", "scenes", "degrees"):
+        if key in doc:
+            kwargs[key] = doc[key]
+    if "seeds" in doc:
+        seeds = doc["seeds"]
+        if isinstance(seeds, int) and not isinstance(seeds, bool):
+            if seeds < 1:
+                raise UserError(f"{source}: seeds must be >= 1 (a count) or a list, got {seeds}")
+            seeds = list(range(seeds))
+        kwargs["seeds"] = seeds
+    if "quadrature" in doc:
+        kwargs["quadrature"] = doc["quadrature"].get("enabled", True)
+        if "windows" in doc["quadrature"]:
+            kwargs["windows"] = doc["quadrature"]["windows"]
+    mc = doc.get("mc", {})
+    if "windows" in mc:
+        kwargs["mc_windows"] = mc["windows"]
+    if "samplers" in mc:
+        kwargs["samplers"] = mc["samplers"]
+    if "samples" in mc:
+        kwargs["samples"] = mc["samples"]
+    if "ground_truth" in doc:
+        kwargs["ground_truth"] = GroundTruthConfig(**doc["ground_truth"])
+    for key in ("image_degrees", "perceptual"):
+        if key in doc.get("report", {}):
+            kwargs[key] = doc["report"][key]
+    try:
+        return SweepConfig(**kwargs)
+    except UserError as error:
+        raise UserError(f"{source}: {error}") from None
+    except TypeError as error:
+        raise UserError(f"{source}: {error}") from None
+
+
+def load_config(path=None) -> SweepConfig:
+    """Read a sweep TOML file (default: ``configs/default-sweep.toml``)."""
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    if not path.is_file():
+        raise UserError(f"sweep config {path} does not exist")
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as error:
+        raise UserError(f"{path}: malformed TOML: {error}") from None
+    except UnicodeDecodeError:
+        raise UserError(f"{path}: not a UTF-8 text file") from None
+    return from_dict(doc, str(path))

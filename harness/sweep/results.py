@@ -1,0 +1,101 @@
+"""Sweep results: one row per point, a column per metric (the ``results.csv`` schema).
+
+Identity columns: scene, envmap, method, sampler, n_samples, seed, window, degree.
+Metric columns (pooled RGB over covered pixels unless said otherwise):
+rmse, rel_rmse, rel_mse, mae, max_error, psnr, rel_rmse_debiased, mse_debiased,
+mse_debiased_stderr, debiased_z, gt_noise_rel_rmse, luminance_rel_rmse,
+luminance_rel_rmse_debiased, ssim, flip (empty where not computed),
+negative_fraction (pixels with negative SH irradiance), sphere_negative_fraction
+and sphere_min_irradiance_rel (over 8192 directions, min E / mean E),
+coeff_rel_error (||c - c_exact|| / ||c_exact|| against the quadrature at the
+same degree), window_strength (Laplacian lambda; 0 otherwise).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+
+from ..errors import UserError
+from ..io_utils import write_json_atomic, write_text_atomic
+
+RESULTS_API_VERSION = 1
+IDENTITY = ("scene", "envmap", "method", "sampler", "n_samples", "seed", "window", "degree")
+METRICS = (
+    "rmse", "rel_rmse", "rel_mse", "mae", "max_error", "psnr",
+    "rel_rmse_debiased", "mse_debiased", "mse_debiased_stderr", "debiased_z", "gt_noise_rel_rmse",
+    "luminance_rel_rmse", "luminance_rel_rmse_debiased", "ssim", "flip",
+    "negative_fraction", "sphere_negative_fraction", "sphere_min_irradiance_rel",
+    "coeff_rel_error", "window_strength",
+)
+COLUMNS = IDENTITY + METRICS
+INTEGER_COLUMNS = ("n_samples", "seed", "degree")
+
+
+def _format(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return "" if not math.isfinite(value) else repr(value)
+    return str(value)
+
+
+def rows_to_csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(COLUMNS)
+    for row in rows:
+        writer.writerow([_format(row.get(c)) for c in COLUMNS])
+    return buf.getvalue()
+
+
+def write_csv(path, rows: list[dict]) -> None:
+    write_text_atomic(path, rows_to_csv(rows))
+
+
+def _parse(column: str, text: str):
+    if text == "":
+        return None
+    if column in INTEGER_COLUMNS:
+        return int(text)
+    if column in METRICS:
+        return float(text)
+    return text
+
+
+def read_csv(path) -> list[dict]:
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path} does not exist; is this a shbench results folder?")
+    with open(path, newline="", encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        missing = [c for c in IDENTITY if c not in (reader.fieldnames or [])]
+        if missing:
+            raise UserError(f"{path} is not a shbench results.csv (missing columns {', '.join(missing)})")
+        return [{c: _parse(c, row.get(c, "")) for c in reader.fieldnames} for row in reader]
+
+
+def point_key(row: dict) -> tuple:
+    return tuple(row.get(c) for c in IDENTITY)
+
+
+def write_results_json(path, document: dict) -> None:
+    write_json_atomic(path, dict(document, api_version=RESULTS_API_VERSION))
+
+
+def read_results_json(path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path} does not exist; is this a shbench results folder?")
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise UserError(f"{path} is not valid JSON ({error})") from None
+    version = doc.get("api_version")
+    if version != RESULTS_API_VERSION:
+        raise UserError(f"{path} has results api_version {version!r}; this shbench reads version "
+                        f"{RESULTS_API_VERSION}; re-run the sweep")
+    return doc

@@ -1,0 +1,363 @@
+"""Running a sweep: groups share GT, G-buffer and projection; units are written as they finish.
+
+Efficiency (what makes the default sweep minutes, not hours):
+* one ground truth (cached on disk) and one G-buffer per (scene, envmap);
+* projection once at max(degrees), truncated for lower degrees;
+* MC sample counts nested: one pass per (sampler, seed) yields every N;
+* every point shaded by one fused Dr.Jit kernel over all covered pixels.
+
+Each finished unit is written atomically to ``points/<unit_id>.json`` under
+the output folder; ``resume=True`` skips units already there (for the same
+config), so an interrupted sweep loses at most the unit in flight.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__, backend
+from ..conventions import rec709_luminance
+from ..errors import UserError
+from ..io_utils import write_json_atomic
+from .config import SweepConfig
+from .plan import Group, Unit, groups_of, plan
+from .results import COLUMNS, point_key, write_csv, write_results_json
+
+POINTS_DIR = "points"
+IMAGES_DIR = "images"
+
+
+@dataclass
+class GroupContext:
+    """What every unit of a group shares."""
+
+    group: Group
+    env: object
+    spec: object
+    gt: object
+    gbuffer: object
+    mask: np.ndarray
+    exact: np.ndarray  # quadrature coefficients at max degree ((L+1)^2, 3)
+    exposure: float
+    noise: dict
+    seconds: dict = field(default_factory=dict)
+
+
+def _git_commit() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parents[2],
+                             capture_output=True, text=True, timeout=10)
+        return out.stdout.strip() or None if out.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def provenance(config: SweepConfig, variant: str) -> dict:
+    import drjit as dr
+    import mitsuba as mi
+
+    return {
+        "harness_version": __version__,
+        "git_commit": _git_commit(),
+        "mitsuba": mi.__version__,
+        "drjit": dr.__version__,
+        "llvm": ".".join(map(str, dr.detail.llvm_version())),
+        "variant": variant,
+        "python": sys.version.split()[0],
+        "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+                    "cpu_count": __import__("os").cpu_count()},
+        "config": config.to_dict(),
+        "config_hash": config.config_hash(),
+    }
+
+
+def prepare_group(group: Group, config: SweepConfig) -> GroupContext:
+    """Load, render (or read the cached GT), trace the G-buffer, project exactly."""
+    from ..envmap import load_environment
+    from ..metrics import default_exposure
+    from ..projection import project
+    from ..render import GroundTruthSettings, build_gbuffer, render_ground_truth
+    from ..scene import build_assets, load_scene
+
+    seconds = {}
+    t = time.perf_counter()
+    g = config.ground_truth
+    spec = load_scene(group.scene).with_resolution(g.resolution)
+    env = spec.light(load_environment(group.envmap))
+    assets = build_assets(spec)
+    seconds["load"] = time.perf_counter() - t
+    t = time.perf_counter()
+    gt = render_ground_truth(assets, env, GroundTruthSettings(spp=g.spp, sampler=g.sampler, seed=g.seed,
+                                                              max_depth=g.max_depth, variant=g.variant))
+    seconds["ground_truth"] = time.perf_counter() - t
+    t = time.perf_counter()
+    gbuffer = build_gbuffer(assets)
+    seconds["gbuffer"] = time.perf_counter() - t
+    mask = gt.mask & gbuffer.mask
+    if not mask.any():
+        raise UserError(f"scene {group.scene!r} covers no pixel at resolution {g.resolution}; check its camera")
+    t = time.perf_counter()
+    exact = project(env, config.max_degree).values
+    seconds["projection"] = time.perf_counter() - t
+    y = gt.image[mask].astype(np.float64)
+    var = gt.variance[mask]
+    noise = {
+        "gt_noise_rel_rmse": float(math.sqrt(var.mean()) / math.sqrt((y * y).mean())),
+        "render_seconds": gt.render_seconds,
+        "cache_hit": gt.cache_hit,
+        "key": gt.key,
+        "n_pixels": int(mask.sum()),
+    }
+    return GroupContext(group, env, spec, gt, gbuffer, mask, exact, default_exposure(gt.image, mask), noise, seconds)
+
+
+def _coefficient_sets(ctx: GroupContext, unit: Unit, config: SweepConfig) -> dict:
+    """{n_samples or None: coefficients at max degree} for one unit."""
+    if unit.method == "quadrature":
+        return {None: ctx.exact}
+    from ..projection import project_mc_nested
+
+    nested = project_mc_nested(ctx.env, config.max_degree, sampler=unit.sampler, n_samples=list(config.samples),
+                               seed=unit.seed)
+    return {n: c.values for n, c in nested.items()}
+
+
+def _wants_perceptual(unit: Unit, config: SweepConfig) -> bool:
+    mode = config.perceptual
+    if mode == "all":
+        return True
+    if mode == "none":
+        return False
+    if unit.method == "quadrature":
+        return True
+    return mode == "first-seed" and unit.seed == config.seeds[0]
+
+
+def _row(unit: Unit, n_samples, degree: int, metrics, extra: dict) -> dict:
+    d = metrics.to_dict()
+    lum = d["channels"].get("luminance", {})
+    row = {
+        "scene": unit.group.scene, "envmap": unit.group.envmap, "method": unit.method,
+        "sampler": unit.sampler, "n_samples": n_samples, "seed": unit.seed, "window": unit.window,
+        "degree": degree,
+        "luminance_rel_rmse": lum.get("rel_rmse"),
+        "luminance_rel_rmse_debiased": lum.get("rel_rmse_debiased"),
+    }
+    for key in COLUMNS:
+        if key not in row and key in d:
+            row[key] = d[key]
+    row.update(extra)
+    return row
+
+
+def shade_point(ctx: GroupContext, coefficients: np.ndarray):
+    from ..render import shade_sh
+
+    return shade_sh(ctx.gbuffer, coefficients)
+
+
+def run_unit(ctx: GroupContext, unit: Unit, config: SweepConfig, images_dir: Path | None) -> list[dict]:
+    """Rows (one per degree and sample count) of one unit; writes its images if asked."""
+    from ..conventions import n_coefficients
+    from ..metrics import compute_metrics
+    from ..sh.windows import apply_window, negative_irradiance
+
+    rows = []
+    perceptual = _wants_perceptual(unit, config)
+    sets = _coefficient_sets(ctx, unit, config)
+    variance = ctx.gt.variance
+    lum_variance = ctx.gt.luminance_variance
+    for n_samples, full in sets.items():
+        for degree in config.degrees:
+            k = n_coefficients(degree)
+            raw = full[:k]
+            coeffs, strength = apply_window(raw, unit.window)
+            image = shade_point(ctx, coeffs)
+            metrics = compute_metrics(ctx.gt.image, image, ctx.mask, variance, luminance_noise_variance=lum_variance,
+                                      perceptual=perceptual, exposure=ctx.exposure)
+            exact = ctx.exact[:k]
+            neg_fraction, min_e = negative_irradiance(coeffs)
+            mean_e = float(rec709_luminance(math.pi * coeffs[0] / math.sqrt(4 * math.pi)))
+            extra = {
+                "coeff_rel_error": float(np.linalg.norm(raw - exact) / np.linalg.norm(exact)),
+                "sphere_negative_fraction": neg_fraction,
+                "sphere_min_irradiance_rel": min_e / mean_e if mean_e > 0 else float("nan"),
+                "window_strength": float(strength),
+            }
+            rows.append(_row(unit, n_samples, degree, metrics, extra))
+            if images_dir is not None and degree in config.image_degrees and _stores_images(unit, config, n_samples):
+                _write_point_images(ctx, unit, n_samples, degree, image, images_dir)
+    return rows
+
+
+def _stores_images(unit: Unit, config: SweepConfig, n_samples) -> bool:
+    if unit.method == "quadrature":
+        return True
+    return bool(config.samplers) and unit.sampler == config.samplers[0] and unit.seed == config.seeds[0] \
+        and unit.window == config.mc_windows[0]
+
+
+def image_name(group: Group, method: str, window: str, sampler, n_samples, degree: int) -> str:
+    tag = f"q-{window}" if method == "quadrature" else f"mc-{sampler}-{window}-N{n_samples}"
+    return f"{group.scene}__{group.envmap}__{tag}__L{degree}"
+
+
+def _write_point_images(ctx, unit, n_samples, degree, image, images_dir: Path):
+    from ..report.images import error_heatmap, preview, write_exr, write_png
+
+    name = image_name(unit.group, unit.method, unit.window, unit.sampler, n_samples, degree)
+    write_exr(images_dir / f"{name}.exr", image)
+    write_png(images_dir / f"{name}.png", preview(image, ctx.exposure))
+    write_png(images_dir / f"{name}__error.png", error_heatmap(ctx.gt.image, image, ctx.mask))
+
+
+def write_group_images(ctx: GroupContext, images_dir: Path) -> None:
+    from ..report.images import preview, write_exr, write_png
+
+    name = f"{ctx.group.scene}__{ctx.group.envmap}__gt"
+    write_exr(images_dir / f"{name}.exr", ctx.gt.image)
+    write_png(images_dir / f"{name}.png", preview(ctx.gt.image, ctx.exposure))
+
+
+# ------------------------------------------------------------------ the sweep
+@dataclass
+class SweepResult:
+    rows: list
+    output: Path
+    seconds: float
+    units_run: int
+    units_resumed: int
+
+
+def _unit_file(out: Path, unit: Unit) -> Path:
+    return out / POINTS_DIR / f"{unit.unit_id}.json"
+
+
+def _load_unit(out: Path, unit: Unit, config_hash: str):
+    path = _unit_file(out, unit)
+    if not path.is_file():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None  # written atomically, so this is foreign damage: recompute
+    if doc.get("config_hash") != config_hash or doc.get("unit_id") != unit.unit_id:
+        return None
+    return doc
+
+
+def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bool = True,
+              write_report: bool = True) -> SweepResult:
+    """Run every unit of ``config`` and write the results folder ``output``.
+
+    Parameters
+    ----------
+    config : SweepConfig
+    output : path of the results folder (created).
+    resume : keep units already finished in ``output`` for this same config.
+    progress : show a progress bar with ETA on stderr.
+    write_report : also write ``report.html`` and ``summary.md``.
+    """
+    start = time.perf_counter()
+    out = Path(output)
+    variant = backend.use_variant(config.ground_truth.variant)
+    units = plan(config)
+    config_hash = config.config_hash()
+    manifest_path = out / "sweep.json"
+    if resume and manifest_path.is_file():
+        previous = json.loads(manifest_path.read_text()).get("config_hash")
+        if previous != config_hash:
+            raise UserError(f"{out} holds a sweep of another config ({previous} != {config_hash}); "
+                            "drop --resume or choose another -o")
+    elif not resume and (out / POINTS_DIR).is_dir():
+        for stale in (out / POINTS_DIR).glob("*.json"):
+            stale.unlink()
+    write_json_atomic(manifest_path, {"config_hash": config_hash, "config": config.to_dict()})
+    images_dir = out / IMAGES_DIR
+
+    done = {u.unit_id: _load_unit(out, u, config_hash) for u in units} if resume else {}
+    pending = [u for u in units if not done.get(u.unit_id)]
+    resumed = len(units) - len(pending)
+    bar = _progress(len(units), resumed, progress)
+    group_info = {}
+    try:
+        for group in groups_of(pending):
+            group_units = [u for u in pending if u.group == group]
+            bar.set_description(f"{group.label}: ground truth")
+            ctx = prepare_group(group, config)
+            write_group_images(ctx, images_dir)
+            group_info[group] = ctx
+            for unit in group_units:
+                bar.set_description(unit.label)
+                t = time.perf_counter()
+                rows = run_unit(ctx, unit, config, images_dir)
+                write_json_atomic(_unit_file(out, unit), {
+                    "unit_id": unit.unit_id, "config_hash": config_hash, "unit": asdict(unit),
+                    "seconds": time.perf_counter() - t, "group": {**ctx.noise, "seconds": ctx.seconds},
+                    "rows": rows,
+                })
+                bar.update(1)
+    finally:
+        bar.close()
+
+    rows, groups = [], {}
+    for unit in units:
+        doc = _load_unit(out, unit, config_hash)
+        if doc is None:  # pragma: no cover - every unit was just written
+            raise RuntimeError(f"unit {unit.label} has no results")
+        rows.extend(doc["rows"])
+        groups.setdefault(unit.group.label, doc["group"])
+    rows.sort(key=lambda r: _sort_key(r, config))
+    write_csv(out / "results.csv", rows)
+    seconds = time.perf_counter() - start
+    document = {
+        "provenance": provenance(config, variant),
+        "seeds": list(config.seeds),
+        "groups": groups,
+        "timings": {"total_seconds": seconds, "units_run": len(pending), "units_resumed": resumed},
+        "columns": list(COLUMNS),
+    }
+    write_results_json(out / "results.json", document)
+    if write_report:
+        from ..report import write_report as _write_report
+
+        _write_report(out)
+    return SweepResult(rows, out, seconds, len(pending), resumed)
+
+
+def _sort_key(row: dict, config: SweepConfig):
+    order = {name: i for i, name in enumerate(config.scenes)}, {name: i for i, name in enumerate(config.envmaps)}
+    method = 0 if row["method"] == "quadrature" else 1
+    sampler = config.samplers.index(row["sampler"]) if row["sampler"] in config.samplers else -1
+    windows = config.windows if row["method"] == "quadrature" else config.mc_windows
+    return (order[0][row["scene"]], order[1][row["envmap"]], method, windows.index(row["window"]), sampler,
+            row["seed"] if row["seed"] is not None else -1, row["n_samples"] or 0, row["degree"])
+
+
+class _NoBar:
+    def update(self, n=1):
+        pass
+
+    def set_description(self, text):
+        pass
+
+    def close(self):
+        pass
+
+
+def _progress(total: int, done: int, enabled: bool):
+    if not enabled:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=done, unit="unit", dynamic_ncols=True, file=sys.stderr,
+                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}]")
