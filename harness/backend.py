@@ -67,6 +67,9 @@ def _activate(variant: str) -> str:
     import mitsuba as mi
 
     mi.set_variant(variant)
+    # Mitsuba warns on every stratified render whose spp it rounds up; the
+    # harness records the spp really used, so keep stderr for real problems.
+    mi.set_log_level(mi.LogLevel.Error)
     return variant
 
 

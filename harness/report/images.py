@@ -78,10 +78,17 @@ def write_exr(path, image: np.ndarray) -> None:
                      {"RGB": data}).write(str(tmp))
 
 
+MIN_TILE = 96  # tiles smaller than this are enlarged (nearest neighbour) so pixels stay visible
+
+
 def mosaic(tiles, *, pad: int = 2, background: int = 255) -> np.ndarray:
     """Grid (rows of equally sized (h, w, 3) uint8 tiles; None leaves a gap) as one image."""
     rows = [list(r) for r in tiles]
     first = next(t for r in rows for t in r if t is not None)
+    factor = max(1, -(-MIN_TILE // max(first.shape[:2])))
+    if factor > 1:
+        rows = [[None if t is None else t.repeat(factor, 0).repeat(factor, 1) for t in r] for r in rows]
+        first = next(t for r in rows for t in r if t is not None)
     h, w = first.shape[:2]
     n_cols = max(len(r) for r in rows)
     out = np.full((len(rows) * (h + pad) + pad, n_cols * (w + pad) + pad, 3), background, np.uint8)
