@@ -1,0 +1,198 @@
+"""Sweeps end to end on a tiny configuration (32^2 pixels, 64 spp)."""
+
+import base64
+import csv
+import io
+import re
+
+import numpy as np
+import pytest
+
+from harness.cli import main
+from harness.errors import UserError
+from harness.sweep import GroundTruthConfig, SweepConfig, from_dict, load_config, run_sweep
+from harness.sweep import run as sweep_run
+from harness.sweep.results import COLUMNS, IDENTITY, read_csv
+
+TINY = dict(name="tiny", envmaps=("studio", "sunset"), scenes=("sphere",), degrees=(0, 1, 2),
+            samplers=("uniform", "stratified"), samples=(100, 1000), seeds=(0, 1), windows=("none",),
+            ground_truth=GroundTruthConfig(spp=64, resolution=32), image_degrees=(0, 2))
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny")
+    result = run_sweep(SweepConfig(**TINY), out, progress=False)
+    return result
+
+
+def test_csv_has_exactly_the_expected_rows(tiny):
+    rows = read_csv(tiny.output / "results.csv")
+    expected = set()
+    for env in TINY["envmaps"]:
+        for d in TINY["degrees"]:
+            expected.add(("sphere", env, "quadrature", None, None, None, "none", d))
+            for s in TINY["samplers"]:
+                for seed in TINY["seeds"]:
+                    for n in TINY["samples"]:
+                        expected.add(("sphere", env, "mc", s, n, seed, "none", d))
+    keys = [tuple(r[c] for c in IDENTITY) for r in rows]
+    assert len(keys) == len(expected) == 2 * 3 * (1 + 2 * 2 * 2)
+    assert set(keys) == expected
+    with open(tiny.output / "results.csv") as f:
+        assert next(csv.reader(f)) == list(COLUMNS)
+    for r in rows:
+        assert r["rel_rmse"] > 0 and r["gt_noise_rel_rmse"] > 0 and r["rmse"] > 0
+        if r["method"] == "quadrature":
+            assert r["ssim"] is not None and r["flip"] is not None
+            assert r["coeff_rel_error"] == 0.0
+
+
+def test_error_falls_with_degree_on_real_maps(tiny):
+    rows = read_csv(tiny.output / "results.csv")
+    for env in TINY["envmaps"]:
+        q = {r["degree"]: r["rel_rmse_debiased"] for r in rows if r["method"] == "quadrature" and r["envmap"] == env}
+        assert q[2] < q[0] / 3
+
+
+def test_html_is_self_contained_and_has_every_figure(tiny):
+    page = (tiny.output / "report.html").read_text()
+    assert not re.search(r"(src|href)=[\"'](?!data:)", page), "every src/href must be an inline data URI"
+    assert "http://" not in page and "https://" not in page
+    images = re.findall(r'<img src="data:image/png;base64,([^"]+)" alt="([^"]*)"', page)
+    assert len(images) >= 8
+    for data, alt in images:
+        png = base64.b64decode(data)
+        assert png[:8] == b"\x89PNG\r\n\x1a\n", alt
+    for name in ("error vs SH degree", "error vs sample count", "coefficients against the exact quadrature",
+                 "Quadrature, degree 0", "Quadrature, degree 2", "SH images", "error maps", "Summary", "GT noise floor"):
+        assert name in page
+    summary = (tiny.output / "summary.md").read_text()
+    assert "| sphere | studio |" in summary and "| sphere | sunset |" in summary
+
+
+def test_results_json_provenance(tiny):
+    import json
+
+    doc = json.loads((tiny.output / "results.json").read_text())
+    p = doc["provenance"]
+    for key in ("harness_version", "git_commit", "mitsuba", "drjit", "variant", "machine", "config", "config_hash"):
+        assert key in p
+    assert doc["seeds"] == [0, 1]
+    for group in doc["groups"].values():
+        assert group["gt_noise_rel_rmse"] > 0 and "render_seconds" in group["seconds"] or "ground_truth" in group["seconds"]
+    assert doc["timings"]["total_seconds"] > 0
+
+
+def test_images_written(tiny):
+    names = {p.name for p in (tiny.output / "images").iterdir()}
+    for env in TINY["envmaps"]:
+        assert f"sphere__{env}__gt.exr" in names and f"sphere__{env}__q-none__L2.png" in names
+        assert f"sphere__{env}__mc-uniform-none-N100__L0__error.png" in names
+
+
+def test_nested_counts_equal_separate_runs(tiny, tmp_path):
+    config = SweepConfig(**dict(TINY, samples=(1000,), envmaps=("studio",)))
+    separate = run_sweep(config, tmp_path, progress=False, write_report=False)
+    nested = {tuple(r[c] for c in IDENTITY): r for r in read_csv(tiny.output / "results.csv")}
+    for row in read_csv(separate.output / "results.csv"):
+        other = nested[tuple(row[c] for c in IDENTITY)]
+        for metric in ("rmse", "rel_rmse_debiased", "coeff_rel_error"):
+            assert row[metric] == pytest.approx(other[metric], rel=1e-9), metric
+
+
+def test_resume_after_interruption_gives_the_same_table(tiny, tmp_path, monkeypatch):
+    config = SweepConfig(**TINY)
+    real = sweep_run.run_unit
+    calls = {"n": 0}
+
+    def flaky(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 7:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(sweep_run, "run_unit", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(config, tmp_path, progress=False)
+    assert len(list((tmp_path / "points").glob("*.json"))) == 6
+    assert not (tmp_path / "results.csv").exists()
+    monkeypatch.setattr(sweep_run, "run_unit", real)
+    result = run_sweep(config, tmp_path, resume=True, progress=False)
+    assert result.units_resumed == 6 and result.units_run == 2 * (1 + 2 * 2) - 6
+    assert (tmp_path / "results.csv").read_bytes() == (tiny.output / "results.csv").read_bytes()
+
+
+def test_resume_refuses_another_config(tiny, tmp_path):
+    run_sweep(SweepConfig(**dict(TINY, samplers=(), envmaps=("studio",))), tmp_path, progress=False, write_report=False)
+    with pytest.raises(UserError, match="another config"):
+        run_sweep(SweepConfig(**dict(TINY, samplers=(), envmaps=("sunset",))), tmp_path, resume=True, progress=False)
+
+
+def test_report_and_compare_commands(tiny, tmp_path, capsys):
+    (tiny.output / "report.html").unlink()
+    assert main(["report", str(tiny.output)]) == 0
+    assert (tiny.output / "report.html").is_file()
+    assert main(["compare", str(tiny.output), str(tiny.output), "--top", "2", "-o", str(tmp_path / "d.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "0 worse, 0 better" in out
+    assert len((tmp_path / "d.csv").read_text().splitlines()) == 1 + 2 * 3 * 9
+
+
+def test_compare_shows_a_change(tiny, tmp_path, capsys):
+    import shutil
+
+    other = tmp_path / "b"
+    shutil.copytree(tiny.output, other)
+    text = (other / "results.csv").read_text().splitlines()
+    header = text[0].split(",")
+    col = header.index("rel_rmse_debiased")
+    cells = text[1].split(",")
+    cells[col] = repr(float(cells[col]) * 2)
+    text[1] = ",".join(cells)
+    (other / "results.csv").write_text("\n".join(text) + "\n")
+    assert main(["compare", str(tiny.output), str(other)]) == 0
+    assert "1 worse, 0 better" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------- configuration
+def test_default_config_is_the_issue_default():
+    c = load_config()
+    assert c.envmaps == ("city", "courtyard", "forest", "studio", "sunset")
+    assert c.scenes[:2] == ("sphere", "torus") and c.degrees == tuple(range(9))
+    assert c.quadrature and set(c.samplers) == {"uniform", "stratified", "sobol", "importance"}
+    assert c.samples == (100, 1000, 10_000, 100_000) and len(c.seeds) == 8
+
+
+@pytest.mark.parametrize("doc,message", [
+    ({"envmapz": ["city"]}, "unknown key 'envmapz'"),
+    ({"mc": {"sampler": ["uniform"]}}, "unknown key mc.'sampler'"),
+    ({"degrees": "2"}, "degrees must be"),
+    ({"degrees": [0, -1]}, r"degrees entries must be integers in \[0, "),
+    ({"mc": {"samplers": ["uniform"], "samples": [0]}}, r"mc.samples entries must be integers in \[1, "),
+    ({"mc": {"samplers": ["bogus"]}}, "unknown mc.sampler 'bogus'.*uniform"),
+    ({"ground_truth": {"spp": 0}}, "ground_truth.spp must be an integer >= 2"),
+    ({"ground_truth": {"spp": 33}}, "must be even"),
+    ({"ground_truth": {"resolution": 0}}, "ground_truth.resolution must be an integer >= 1"),
+    ({"ground_truth": {"fov": 3}}, "unknown key ground_truth.'fov'"),
+    ({"report": {"perceptual": "some"}}, "report.perceptual must be one of"),
+    ({"quadrature": {"windows": ["box"]}}, "unknown quadrature.window 'box'"),
+])
+def test_bad_config_values(doc, message):
+    with pytest.raises(UserError, match=message):
+        from_dict(doc, "test.toml")
+
+
+def test_malformed_toml_names_the_line(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text('name = "x"\ndegrees = [0, 1\nscenes = ["sphere"]\n')
+    with pytest.raises(UserError, match=r"bad.toml: malformed TOML: .*line 3"):
+        load_config(path)
+
+
+def test_sweep_cli_bad_config_is_one_line(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text('bogus = 1\n')
+    assert main(["sweep", str(path), "-o", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown key 'bogus'" in err and err.count("\n") == 1
