@@ -20,6 +20,13 @@ Two rules for the sum, over Mitsuba's bilinear radiance function
   ``sin(theta) dtheta dphi`` of the cell. Converges as O(Delta^{2s}) on smooth
   parts; costs s^2 (H-1)/H times more.
 
+Does the texel rule's O(Delta^2) error matter? Measured against Gauss-Legendre
+on ``city`` (sun included): 1e-5 relative RMS on the 1024 x 512 map, 2e-3 on
+a 64 x 32 one, where Mitsuba at 1024 spp detects it (z = 5.6 on a 32^2 sphere;
+Gauss-Legendre 2 x 2: z = 0.9). The default (``subdivisions=None``) therefore
+takes the texel rule for maps of at least ``TEXEL_RULE_MIN_HEIGHT`` rows and
+2 x 2 Gauss-Legendre points below (cheap there: small maps have few cells).
+
 The kernel loops over the quadrature points inside Dr.Jit (a symbolic loop,
 so memory is the quadrature plus a few floats per pixel) and over pixels in
 chunks of ``pixel_chunk``. Terms are float32, sums float64: a float32
@@ -40,6 +47,13 @@ from .. import backend
 from .. import conventions as cv
 
 DEFAULT_PIXEL_CHUNK = 1 << 18
+# Texel rule from this many rows on (its error ~ (pi / H)^2 / 8 < 2e-5 relative).
+TEXEL_RULE_MIN_HEIGHT = 256
+
+
+def default_subdivisions(height: int) -> int:
+    """0 (texel rule) for maps of >= TEXEL_RULE_MIN_HEIGHT rows, else 2 (Gauss-Legendre 2 x 2)."""
+    return 0 if height >= TEXEL_RULE_MIN_HEIGHT else 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,20 +83,23 @@ class Quadrature:
         return self.weighted_radiance.astype(np.float64).sum(axis=0)
 
 
-def texel_quadrature(env, *, subdivisions: int = 0, rows=None) -> Quadrature:
+def texel_quadrature(env, *, subdivisions: int | None = None, rows=None) -> Quadrature:
     """Quadrature of ``env`` (see module docstring).
 
     Parameters
     ----------
     env : Environment
-    subdivisions : int
-        0 for the texel rule, s >= 1 for s x s Gauss-Legendre points per cell.
+    subdivisions : int or None
+        0 for the texel rule, s >= 1 for s x s Gauss-Legendre points per cell,
+        None for :func:`default_subdivisions` (``rows`` given: the texel rule).
     rows : callable (H,) -> (v (H,), weights (H,)), optional
         Replace the row positions/weights of the texel rule (used by tests to
         build deliberately wrong conventions such as v = (j + 0.5)/H).
     """
     height, width = env.height, env.width
     bitmap = env.bitmap.astype(np.float64)
+    if subdivisions is None:
+        subdivisions = 0 if rows is not None else default_subdivisions(height)
     if isinstance(subdivisions, bool) or not isinstance(subdivisions, (int, np.integer)) or subdivisions < 0:
         raise ValueError(f"subdivisions must be an integer >= 0, got {subdivisions!r}")
     if subdivisions == 0:
@@ -163,7 +180,7 @@ def bruteforce_irradiance(quadrature: Quadrature, normals, *, pixel_chunk: int =
     return out
 
 
-def render_bruteforce(gbuffer, env, *, subdivisions: int = 0, quadrature: Quadrature | None = None) -> np.ndarray:
+def render_bruteforce(gbuffer, env, *, subdivisions: int | None = None, quadrature: Quadrature | None = None) -> np.ndarray:
     """Brute-force Lambertian image (H, W, 3) float32: albedo / pi * E_quadrature(n)."""
     from .shading import shade_irradiance
 

@@ -268,13 +268,20 @@ def load_mesh_file(path, *, normalize: bool = True) -> TriangleMesh:
 
 
 def _oriented(mesh: TriangleMesh) -> TriangleMesh:
-    """Flip the winding if most faces disagree with the shading normals."""
+    """Reverse every face whose winding disagrees with its vertices' shading normals.
+
+    Generators know the true outward normal analytically; the winding is made
+    to follow it face by face, so Mitsuba's geometric normal (used to offset
+    shadow rays) points out too.
+    """
     n = mesh.normals.astype(np.float64)
     avg = n[mesh.faces].mean(axis=1)
-    agree = np.einsum("fk,fk->f", mesh.face_normals(), avg)
-    if np.mean(agree > 0) < 0.5:
-        return TriangleMesh(mesh.vertices, mesh.faces[:, ::-1], mesh.normals, mesh.uv)
-    return mesh
+    flip = np.einsum("fk,fk->f", mesh.face_normals(), avg) < 0
+    if not flip.any():
+        return mesh
+    faces = np.array(mesh.faces)
+    faces[flip] = faces[flip][:, ::-1]
+    return TriangleMesh(mesh.vertices, faces, mesh.normals, mesh.uv)
 
 
 GENERATORS = {

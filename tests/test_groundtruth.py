@@ -1,0 +1,376 @@
+"""Ground truth end to end: conventions, SH accuracy, wrong conventions caught, the cache.
+
+The accuracy checks compare an estimate with a Mitsuba reference rendered as
+two independent halves; the per-pixel noise variance of the reference is
+measured from them (``(A - B)^2 / 4``), and an estimate *agrees* when its
+noise-debiased MSE is within ``Z_LIMIT`` standard errors of zero. No
+tolerance here is a bare number of the error itself: every threshold is a
+multiple of the measured standard error or of the measured noise floor.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from harness.envmap import load_environment
+from harness.envmap.environment import Environment
+from harness.envmap.synthetic import band_limited, constant
+from harness.metrics import compare_to_ground_truth
+from harness.projection import project
+from harness.render import (
+    GroundTruthCache,
+    GroundTruthSettings,
+    Quadrature,
+    build_gbuffer,
+    cache_key,
+    ground_truth_inputs,
+    render_bruteforce,
+    render_ground_truth,
+    shade_sh,
+    texel_quadrature,
+)
+from harness.scene import build_assets, load_scene, rotation_matrix
+
+# Two-sided z-test at 3 standard errors (false alarm ~0.3 % per check).
+Z_LIMIT = 3.0
+# 32^2 pixels x 1024 spp keeps each GT under a second on 2 cores; the GT noise
+# floor is then ~0.4 % (city) to ~0.6 % (studio) relative RMS.
+RES = 32
+SPP = 1024
+# The GT averages each pixel's square (box filter); a G-buffer at pixel centres
+# misses the curvature of E over the pixel, measured as z ~ +1.4 at 64^2 and
+# 1024 spp (4e-4 relative). A 2 x 2 grid removes it (z shifts by < 0.05 more
+# with 3 x 3).
+SUBPIXEL = 2
+
+
+def _check(gt, estimate, mask, tmp_path=None, label="estimate"):
+    """Metrics and whether ``estimate`` agrees with ``gt`` within its measured noise."""
+    m = compare_to_ground_truth(gt, estimate, mask, perceptual=False)
+    agrees = abs(m.debiased_z) < Z_LIMIT
+    if not agrees and tmp_path is not None:
+        from harness.render.output import write_exr
+
+        write_exr(tmp_path / f"{label}_error.exr", np.where(mask[..., None], estimate - gt.image, 0))
+    return agrees, m
+
+
+def _describe(m) -> str:
+    return (f"z={m.debiased_z:.2f}, rel_rmse_debiased={m.rel_rmse_debiased:.5f}, "
+            f"noise floor={m.gt_noise_rel_rmse:.5f}")
+
+
+@pytest.fixture(scope="module")
+def sphere(variant):
+    """(spec, assets, G-buffer) of the analytic sphere at RES^2."""
+    spec = load_scene("sphere").with_resolution(RES)
+    assets = build_assets(spec)
+    return spec, assets, build_gbuffer(assets, subpixel=SUBPIXEL)
+
+
+def _gt(assets, env, **settings):
+    return render_ground_truth(assets, env, GroundTruthSettings(spp=SPP, variant="llvm_ad_rgb", **settings),
+                               cache=False)
+
+
+@pytest.fixture(scope="module")
+def city():
+    return load_environment("city")
+
+
+def _downsampled(env: Environment, factor: int) -> Environment:
+    """A coarser map (block means of the texels): a new, equally valid lighting."""
+    b = env.bitmap.astype(np.float64)
+    h, w = env.height // factor, env.width // factor
+    small = b[: h * factor, : w * factor].reshape(h, factor, w, factor, 3).mean(axis=(1, 3))
+    return Environment(small.astype(np.float32), env.to_world, f"{env.name}/{factor}", env.source)
+
+
+# ------------------------------------------------------------ conventions end to end
+
+
+@pytest.mark.parametrize("envmap, rotation", [
+    ("city", None),  # small sun, peak 3.4e4
+    ("studio", None),  # soft area lights
+    ("city", ((1.0, 2.0, 0.5), 70.0)),  # rotated about a skew axis
+])
+def test_bruteforce_matches_path_tracing_on_convex_sphere(sphere, tmp_path, envmap, rotation):
+    """Brute-force quadrature (no SH) = Mitsuba within the GT noise floor.
+
+    Checks the envmap mapping, the texel solid angles, the rotation and the
+    Lambert 1/pi end to end: Mitsuba's own emitter versus our quadrature.
+    """
+    spec, assets, gb = sphere
+    if rotation is not None:
+        spec = spec.with_environment_rotation(*rotation)
+    env = spec.light(load_environment(envmap))
+    gt = _gt(assets, env)
+    agrees, m = _check(gt, render_bruteforce(gb, env), gt.mask & gb.mask, tmp_path, "bruteforce")
+    assert agrees, f"brute force vs Mitsuba on {envmap} (rotation {rotation}): {_describe(m)}"
+    assert m.rel_rmse < 2.0 * m.gt_noise_rel_rmse
+
+
+def test_max_depth_does_not_matter_on_a_convex_sphere(sphere, city):
+    """max_depth 2 and -1 agree on a convex shape: two independent renders (other seeds),
+    compared with the sum of both measured variances."""
+    from harness.metrics import compute_metrics
+
+    _, assets, gb = sphere
+    direct = _gt(assets, city, max_depth=2, seed=0)
+    full = _gt(assets, city, max_depth=-1, seed=1)
+    mask = direct.mask & full.mask
+    m = compute_metrics(direct.image, full.image, mask, direct.variance + full.variance, perceptual=False)
+    assert abs(m.debiased_z) < Z_LIMIT, _describe(m)
+
+
+def test_sh_at_band_limit_matches_path_tracing(sphere, tmp_path):
+    """A map that is a degree-L SH function is shaded exactly by SH of degree >= L."""
+    spec, assets, gb = sphere
+    degree = 3
+    env, _ = band_limited(degree, seed=7, height=64)
+    gt = _gt(assets, env)
+    mask = gt.mask & gb.mask
+    coefficients = project(env, degree + 2)
+    for d in (degree, degree + 2):
+        agrees, m = _check(gt, shade_sh(gb, coefficients.truncated(d)), mask, tmp_path, f"sh{d}")
+        assert agrees, f"SH degree {d} on a degree-{degree} map: {_describe(m)}"
+    # the check has power: dropping the map's degree-2 band is detected
+    truncated = shade_sh(gb, coefficients.truncated(1))
+    agrees, m = _check(gt, truncated, mask)
+    assert not agrees and m.debiased_z > Z_LIMIT, _describe(m)
+
+
+@pytest.mark.parametrize("envmap", ["city", "forest"])
+def test_sh_error_falls_from_degree_0_to_2(sphere, envmap):
+    spec, assets, gb = sphere
+    env = load_environment(envmap)
+    gt = _gt(assets, env)
+    mask = gt.mask & gb.mask
+    c = project(env, 2)
+    m0 = compare_to_ground_truth(gt, shade_sh(gb, c.truncated(0)), mask, perceptual=False)
+    m2 = compare_to_ground_truth(gt, shade_sh(gb, c), mask, perceptual=False)
+    # both errors are real, not noise ...
+    assert m0.debiased_z > Z_LIMIT and m2.debiased_z > Z_LIMIT
+    # ... and degree 2 is at least 3x better (debiased, so noise does not flatter it)
+    assert m0.rel_rmse_debiased >= 3.0 * m2.rel_rmse_debiased, (m0.rel_rmse_debiased, m2.rel_rmse_debiased)
+
+
+# ------------------------------------------------------------ wrong conventions are caught
+
+
+def test_wrong_conventions_fail_the_same_check(sphere, city, tmp_path):
+    """Mirrored phi, a missing 1/pi and (j + 0.5)/H rows each fail the check the right one passes."""
+    spec, assets, gb = sphere
+    gt = _gt(assets, city)
+    mask = gt.mask & gb.mask
+    q = texel_quadrature(city)
+    right = render_bruteforce(gb, city, quadrature=q)
+    assert _check(gt, right, mask)[0]
+
+    # phi mirrored: u = atan2(-x, -z), i.e. local x negated (to_world is the identity here)
+    assert np.allclose(city.to_world, np.eye(3))
+    mirrored = Quadrature(q.directions * np.float32([-1, 1, 1]), q.weighted_radiance, "mirrored")
+    agrees, m = _check(gt, render_bruteforce(gb, city, quadrature=mirrored), mask)
+    assert not agrees, f"mirrored phi not caught: {_describe(m)}"
+
+    # Lambert's 1/pi forgotten: radiance = albedo * E
+    agrees, m = _check(gt, np.pi * right, mask)
+    assert not agrees, f"missing 1/pi not caught: {_describe(m)}"
+
+
+def test_texel_centre_rows_are_caught(sphere, city):
+    """Rows at v = (j + 0.5)/H with sin-theta weights, the usual lat-long assumption.
+
+    On a 1024 x 512 map the shift is a few arc-minutes; on a 64 x 32 map
+    (which Mitsuba renders just as well) it is 1.4 % of the integral.
+    """
+    spec, assets, gb = sphere
+    env = _downsampled(city, 16)
+    gt = _gt(assets, env)
+    mask = gt.mask & gb.mask
+    assert _check(gt, render_bruteforce(gb, env), mask)[0]
+
+    def centre_rows(height, width):
+        v = (np.arange(height) + 0.5) / height
+        return v, np.sin(np.pi * v) * (np.pi / height) * (2 * np.pi / width)
+
+    wrong = texel_quadrature(env, rows=centre_rows)
+    agrees, m = _check(gt, render_bruteforce(gb, env, quadrature=wrong), mask)
+    assert not agrees, f"(j + 0.5)/H rows not caught: {_describe(m)}"
+
+
+def test_condon_shortley_phase_is_caught(sphere):
+    """SH coefficients with the Condon-Shortley sign (odd m negated) fail the band-limit check."""
+    spec, assets, gb = sphere
+    env, _ = band_limited(2, seed=3, height=64)
+    gt = _gt(assets, env)
+    c = project(env, 2).values.copy()
+    odd_m = [l * (l + 1) + m for l in range(3) for m in range(-l, l + 1) if m % 2]
+    c[odd_m] *= -1
+    agrees, m = _check(gt, shade_sh(gb, c), gt.mask & gb.mask)
+    assert not agrees, _describe(m)
+
+
+def test_quadrature_rules_agree(city):
+    """On a 256 x 128 map, 2 x 2 Gauss-Legendre points change the texel rule's irradiance by
+    < 1e-3 relative (the O(Delta^2) rule error), and the Dr.Jit sum equals a float64 one."""
+    from harness.render import bruteforce_irradiance
+
+    small = _downsampled(city, 4)
+    rng = np.random.default_rng(0)
+    n = rng.normal(size=(64, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    e0 = bruteforce_irradiance(texel_quadrature(small, subdivisions=0), n)
+    e2 = bruteforce_irradiance(texel_quadrature(small, subdivisions=2), n)
+    np.testing.assert_allclose(texel_quadrature(small, subdivisions=2).integral(), small.integral(), rtol=1e-6)
+    # float64 reference of the texel rule
+    q = texel_quadrature(small, subdivisions=0)
+    ref = np.maximum(n @ q.directions.T.astype(np.float64), 0) @ q.weighted_radiance.astype(np.float64)
+    np.testing.assert_allclose(e0, ref, rtol=1e-5)
+    assert np.sqrt(np.mean((e0 - e2) ** 2) / np.mean(e2 ** 2)) < 1e-3
+
+
+# ------------------------------------------------------------ noise floor
+
+
+def test_noise_floor_is_measured_and_scales_with_spp(sphere, city):
+    """sigma^2 from the halves predicts the error of one half against the other GT."""
+    _, assets, gb = sphere
+    a = _gt(assets, city, seed=0)
+    b = _gt(assets, city, seed=1)
+    mask = a.mask & b.mask
+    # b's image is an estimate independent of a's noise but with its own, equal variance:
+    # E||b - a||^2 = sigma_a^2 + sigma_b^2, i.e. debiased MSE ~ mean sigma_b^2
+    m = compare_to_ground_truth(a, b.image, mask, perceptual=False)
+    expected = float(b.variance[mask].mean())
+    assert abs(m.mse_debiased - expected) < Z_LIMIT * m.mse_debiased_stderr + 0.2 * expected
+    # 4x the spp halves the floor (within 25 %: the floor itself is estimated)
+    hi = render_ground_truth(assets, city, GroundTruthSettings(spp=4 * SPP, variant="llvm_ad_rgb"), cache=False)
+    ratio = (compare_to_ground_truth(a, a.image, mask, perceptual=False).gt_noise_rel_rmse
+             / compare_to_ground_truth(hi, hi.image, mask, perceptual=False).gt_noise_rel_rmse)
+    assert 1.5 < ratio < 2.5
+
+
+# ------------------------------------------------------------ cache
+
+
+@pytest.fixture
+def tiny(variant):
+    spec = load_scene("sphere").with_resolution(16)
+    return spec, build_assets(spec), constant((0.5, 1.0, 2.0), 16, 32)
+
+
+def test_cache_hit_returns_identical_pixels(tmp_path, tiny):
+    _, assets, env = tiny
+    cache = GroundTruthCache(tmp_path)
+    settings = GroundTruthSettings(spp=8, variant="llvm_ad_rgb")
+    first = render_ground_truth(assets, env, settings, cache=cache)
+    second = render_ground_truth(assets, env, settings, cache=cache)
+    assert not first.cache_hit and second.cache_hit
+    assert second.key == first.key
+    assert np.array_equal(first.halves, second.halves)
+    assert second.render_seconds == pytest.approx(first.render_seconds)
+    files = [p for p in tmp_path.rglob("*") if p.is_file()]
+    assert files == [cache.path(first.key)]  # no temporary files left behind
+
+
+def test_every_input_changes_the_key(tiny):
+    spec, assets, env = tiny
+    base = GroundTruthSettings(spp=8, variant="llvm_ad_rgb")
+
+    def key(assets=assets, env=env, settings=base, variant="llvm_ad_rgb"):
+        return cache_key(ground_truth_inputs(assets, env, settings, variant))
+
+    bitmap = np.array(env.bitmap)
+    bitmap[3, 5, 1] += 1e-3
+    keys = {
+        "base": key(),
+        "spp": key(settings=replace(base, spp=10)),
+        "sampler": key(settings=replace(base, sampler="stratified")),
+        "seed": key(settings=replace(base, seed=1)),
+        "max_depth": key(settings=replace(base, max_depth=-1)),
+        "variant": key(variant="cuda_ad_rgb"),
+        "bitmap": key(env=Environment(bitmap, env.to_world, env.name)),
+        "rotation": key(env=env.with_rotation(rotation_matrix([0, 1, 0], 1.0))),
+        "albedo": key(assets=build_assets(replace(spec, albedo=replace(spec.albedo, value=(0.5, 0.5, 0.5))))),
+        "resolution": key(assets=build_assets(spec.with_resolution(17))),
+        "fov": key(assets=build_assets(replace(spec, camera=replace(spec.camera, fov=30.0)))),
+        "camera": key(assets=build_assets(replace(spec, camera=replace(spec.camera, origin=(0.0, 0.1, 4.0))))),
+        "geometry": key(assets=build_assets(replace(spec, mesh=replace(
+            spec.mesh, parameters=(("center", (0.0, 0.0, 0.0)), ("radius", 0.9)))))),
+        "mesh type": key(assets=build_assets(load_scene("sphere-mesh").with_resolution(16))),
+    }
+    assert len(set(keys.values())) == len(keys), keys
+    # labels are not inputs: renaming the map or the scene keeps the key
+    assert key(env=Environment(env.bitmap, env.to_world, "renamed")) == keys["base"]
+    assert key(assets=build_assets(replace(spec, name="other", description="x"))) == keys["base"]
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "empty"])
+def test_damaged_cache_file_is_detected_and_rerendered(tmp_path, tiny, damage):
+    _, assets, env = tiny
+    cache = GroundTruthCache(tmp_path)
+    settings = GroundTruthSettings(spp=8, variant="llvm_ad_rgb")
+    first = render_ground_truth(assets, env, settings, cache=cache)
+    path = cache.path(first.key)
+    data = path.read_bytes()
+    if damage == "truncate":
+        data = data[: len(data) // 2]
+    elif damage == "flip":
+        # a bit flip inside the pixel payload (npz stores it uncompressed)
+        pos = data.index(first.halves[0].tobytes()[:64]) + 128
+        data = data[:pos] + bytes([data[pos] ^ 0x40]) + data[pos + 1:]
+    else:
+        data = b""
+    path.write_bytes(data)
+    with pytest.warns(RuntimeWarning, match="unreadable"):
+        again = render_ground_truth(assets, env, settings, cache=cache)
+    assert not again.cache_hit
+    assert np.array_equal(again.halves, first.halves)  # rendering is deterministic
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert render_ground_truth(assets, env, settings, cache=cache).cache_hit  # repaired
+
+
+def test_default_cache_dir_honours_environment(monkeypatch, tmp_path):
+    from harness.render import default_cache_dir
+
+    monkeypatch.setenv("SHBENCH_CACHE_DIR", str(tmp_path / "gt"))
+    assert default_cache_dir() == tmp_path / "gt"
+    monkeypatch.delenv("SHBENCH_CACHE_DIR")
+    assert default_cache_dir() == __import__("pathlib").Path.home() / ".cache" / "shbench" / "gt"
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("spp", 7, "spp must be an even integer"),
+    ("spp", 0, "spp must be an even integer"),
+    ("sampler", "sobol", "GT sampler must be one of"),
+    ("max_depth", 0, "max_depth must be -1"),
+    ("variant", "gpu", "variant must be one of"),
+])
+def test_settings_are_validated(field, value, message):
+    from harness.errors import UserError
+
+    with pytest.raises(UserError, match=message):
+        GroundTruthSettings(**{field: value})
+
+
+# ------------------------------------------------------------ thorough (slow)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("envmap", ["city", "courtyard", "forest", "studio", "sunset"])
+def test_bruteforce_matches_path_tracing_thoroughly(variant, envmap, tmp_path):
+    """64^2, 4096 spp, 3 x 3 sub-pixel G-buffer: 4x the resolving power of the quick check."""
+    spec = load_scene("sphere").with_resolution(64)
+    assets = build_assets(spec)
+    gb = build_gbuffer(assets, subpixel=3)
+    env = load_environment(envmap)
+    gt = render_ground_truth(assets, env, GroundTruthSettings(spp=4096, variant="llvm_ad_rgb"), cache=False)
+    agrees, m = _check(gt, render_bruteforce(gb, env), gt.mask & gb.mask, tmp_path, envmap)
+    assert agrees, f"{envmap}: {_describe(m)}"
