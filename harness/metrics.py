@@ -138,52 +138,62 @@ def _validate(reference, estimate, mask, noise_variance):
     return y, x, m, var
 
 
+def error_statistics_batch(y, x, var=None) -> dict:
+    """:func:`error_statistics` for a batch of estimates at once.
+
+    ``y`` (M,) or (M, C) reference, ``x`` (M, P) or (M, C, P) estimates (P of
+    them, last axis), ``var`` like ``y`` or None. Returns a dict of
+    :class:`ErrorStatistics` field names to arrays (P,).
+    """
+    y = np.asarray(y, dtype=np.float64)
+    x = np.asarray(x, dtype=np.float64)
+    if y.ndim == 1:
+        y, x = y[:, None], x[:, None, :]
+        var = None if var is None else np.asarray(var, dtype=np.float64)[:, None]
+    diff = x - y[..., None]
+    sq = diff * diff
+    mse = sq.mean(axis=(0, 1))
+    mean_y2 = float((y * y).mean())
+    rms_y = math.sqrt(mean_y2)
+    peak = float(y.max())
+    eps = REL_MSE_EPSILON * mean_y2
+    nan = np.full(mse.shape, np.nan)
+    rel_mse = (sq / (y * y + eps)[..., None]).mean(axis=(0, 1)) if mean_y2 > 0 else nan
+    rel = (lambda v: v / rms_y) if rms_y > 0 else (lambda v: np.full(np.shape(v), np.nan))
+    out = {}
+    if var is None:
+        for key in ("noise_variance", "mse_debiased", "mse_debiased_stderr", "debiased_z", "gt_noise_rel_rmse",
+                    "rel_rmse_debiased"):
+            out[key] = nan
+    else:
+        var = np.asarray(var, dtype=np.float64)
+        per_pixel = (sq - var[..., None]).mean(axis=1)  # (M, P)
+        n = per_pixel.shape[0]
+        debiased = per_pixel.mean(axis=0)
+        stderr = per_pixel.std(axis=0, ddof=1) / math.sqrt(n) if n > 1 else nan
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out["debiased_z"] = np.where(stderr > 0, debiased / np.where(stderr > 0, stderr, 1.0), np.nan)
+        noise = float(var.mean())
+        out["noise_variance"] = np.full(mse.shape, noise)
+        out["mse_debiased"] = debiased
+        out["mse_debiased_stderr"] = stderr
+        out["gt_noise_rel_rmse"] = np.full(mse.shape, rel(math.sqrt(noise)))
+        out["rel_rmse_debiased"] = rel(np.sqrt(np.maximum(debiased, 0.0)))
+    with np.errstate(divide="ignore"):
+        psnr = np.where((mse > 0) & (peak > 0), 10.0 * np.log10(peak * peak / np.where(mse > 0, mse, 1.0)), np.inf)
+    out.update(mse=mse, rmse=np.sqrt(mse), rel_rmse=rel(np.sqrt(mse)), rel_mse=rel_mse,
+               mae=np.abs(diff).mean(axis=(0, 1)), max_error=np.abs(diff).max(axis=(0, 1)), psnr=psnr)
+    return out
+
+
 def error_statistics(y, x, var=None) -> ErrorStatistics:
     """Statistics of estimate ``x`` vs reference ``y`` (M,) or (M, C); var like them or None.
 
     With (M, C) inputs the channels are pooled (and averaged per pixel for the
     standard error).
     """
-    y = np.asarray(y, dtype=np.float64)
-    x = np.asarray(x, dtype=np.float64)
-    if y.ndim == 1:
-        y, x = y[:, None], x[:, None]
-        var = None if var is None else np.asarray(var, dtype=np.float64)[:, None]
-    diff = x - y
-    sq = diff * diff
-    mse = float(sq.mean())
-    mean_y2 = float((y * y).mean())
-    rms_y = math.sqrt(mean_y2)
-    peak = float(y.max())
-    eps = REL_MSE_EPSILON * mean_y2
-    rel_mse = float((sq / (y * y + eps)).mean()) if mean_y2 > 0 else float("nan")
-    rel = (lambda v: v / rms_y) if rms_y > 0 else (lambda v: float("nan"))
-    if var is None:
-        noise = debiased = stderr = z = floor = rel_deb = float("nan")
-    else:
-        per_pixel = (sq - var).mean(axis=1)
-        noise = float(var.mean())
-        debiased = float(per_pixel.mean())
-        n = per_pixel.shape[0]
-        stderr = float(per_pixel.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
-        z = debiased / stderr if stderr > 0 else float("nan")
-        floor = rel(math.sqrt(noise))
-        rel_deb = rel(math.sqrt(max(debiased, 0.0)))
-    return ErrorStatistics(
-        mse=mse,
-        rmse=math.sqrt(mse),
-        rel_rmse=rel(math.sqrt(mse)),
-        rel_mse=rel_mse,
-        mae=float(np.abs(diff).mean()),
-        max_error=float(np.abs(diff).max()),
-        psnr=10.0 * math.log10(peak * peak / mse) if mse > 0 and peak > 0 else float("inf"),
-        noise_variance=noise,
-        mse_debiased=debiased,
-        mse_debiased_stderr=stderr,
-        rel_rmse_debiased=rel_deb,
-        gt_noise_rel_rmse=floor,
-        debiased_z=z,
-    )
+    batch = error_statistics_batch(y, np.asarray(x)[..., None], var)
+    return ErrorStatistics(**{key: float(batch[key][0]) for key in ErrorStatistics.__dataclass_fields__})
 
 
 def tone_map(image, exposure: float) -> np.ndarray:
@@ -227,8 +237,9 @@ def flip_masked(reference, estimate, mask) -> float:
     m = np.asarray(mask, bool)
     ref = np.ascontiguousarray(np.where(m[..., None], reference, 0.0), dtype=np.float32)
     test = np.ascontiguousarray(np.where(m[..., None], np.maximum(estimate, 0.0), 0.0), dtype=np.float32)
-    error_map, _, _ = flip_evaluator.evaluate(ref, test, "HDR")
-    error_map = np.asarray(error_map)
+    # applyMagma defaults to True, which returns a *coloured* map: ask for the raw values
+    error_map, _, _ = flip_evaluator.evaluate(ref, test, "HDR", applyMagma=False)
+    error_map = np.asarray(error_map, dtype=np.float64)
     if error_map.ndim == 3:
         error_map = error_map[..., 0]
     return float(error_map[m].mean())
