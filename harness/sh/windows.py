@@ -135,6 +135,24 @@ def apply_window(coefficients, name: str, strength: float | None = None) -> tupl
     return c * per_coefficient(w)[:, None], lam if name == "laplacian" else 0.0
 
 
+SPHERE_BATCH_POINTS = 4096
+
+
+def sphere_irradiance_batch(coefficients) -> np.ndarray:
+    """Irradiance (D, 3, P) at 4096 Fibonacci directions for a batch of coefficient sets (K, 3, P)."""
+    c = np.asarray(coefficients, dtype=np.float64)
+    k = c.shape[0]
+    degree = degree_of(k)
+    basis = _fibonacci_basis_n(SPHERE_BATCH_POINTS, degree)
+    scaled = irradiance_coefficients(c.reshape(k, -1))
+    return (basis @ scaled).reshape(basis.shape[0], *c.shape[1:])
+
+
+@functools.lru_cache(maxsize=8)
+def _fibonacci_basis_n(n: int, degree: int):
+    return sh_basis(fibonacci_sphere(n), degree)
+
+
 def negative_irradiance(coefficients) -> tuple[float, float]:
     """(fraction of sphere directions with negative irradiance in any channel, minimum irradiance)."""
     values = irradiance_on_sphere(coefficients)

@@ -30,7 +30,7 @@ from ..errors import UserError
 from ..io_utils import write_json_atomic
 from .config import SweepConfig
 from .plan import Group, Unit, groups_of, plan
-from .results import COLUMNS, point_key, write_csv, write_results_json
+from .results import COLUMNS, write_csv, write_results_json
 
 POINTS_DIR = "points"
 IMAGES_DIR = "images"
@@ -49,6 +49,8 @@ class GroupContext:
     exact: np.ndarray  # quadrature coefficients at max degree ((L+1)^2, 3)
     exposure: float
     noise: dict
+    transfer: object  # harness.render.transfer.Transfer of the G-buffer's covered pixels
+    judged: np.ndarray  # which of those pixels are also fully covered in the GT (the metric mask)
     seconds: dict = field(default_factory=dict)
 
 
@@ -86,6 +88,7 @@ def prepare_group(group: Group, config: SweepConfig) -> GroupContext:
     from ..metrics import default_exposure
     from ..projection import project
     from ..render import GroundTruthSettings, build_gbuffer, render_ground_truth
+    from ..render.transfer import unshadowed_transfer
     from ..scene import build_assets, load_scene
 
     seconds = {}
@@ -108,6 +111,10 @@ def prepare_group(group: Group, config: SweepConfig) -> GroupContext:
     t = time.perf_counter()
     exact = project(env, config.max_degree).values
     seconds["projection"] = time.perf_counter() - t
+    t = time.perf_counter()
+    transfer = unshadowed_transfer(gbuffer, config.max_degree)
+    judged = np.flatnonzero(mask.ravel()[gbuffer.pixel_index])
+    seconds["transfer"] = time.perf_counter() - t
     y = gt.image[mask].astype(np.float64)
     var = gt.variance[mask]
     noise = {
@@ -117,7 +124,8 @@ def prepare_group(group: Group, config: SweepConfig) -> GroupContext:
         "key": gt.key,
         "n_pixels": int(mask.sum()),
     }
-    return GroupContext(group, env, spec, gt, gbuffer, mask, exact, default_exposure(gt.image, mask), noise, seconds)
+    return GroupContext(group, env, spec, gt, gbuffer, mask, exact, default_exposure(gt.image, mask), noise,
+                        transfer, judged, seconds)
 
 
 def _coefficient_sets(ctx: GroupContext, unit: Unit, config: SweepConfig) -> dict:
@@ -142,64 +150,74 @@ def _wants_perceptual(unit: Unit, config: SweepConfig) -> bool:
     return mode == "first-seed" and unit.seed == config.seeds[0]
 
 
-def _row(unit: Unit, n_samples, degree: int, metrics, extra: dict) -> dict:
-    d = metrics.to_dict()
-    lum = d["channels"].get("luminance", {})
-    row = {
-        "scene": unit.group.scene, "envmap": unit.group.envmap, "method": unit.method,
-        "sampler": unit.sampler, "n_samples": n_samples, "seed": unit.seed, "window": unit.window,
-        "degree": degree,
-        "luminance_rel_rmse": lum.get("rel_rmse"),
-        "luminance_rel_rmse_debiased": lum.get("rel_rmse_debiased"),
-    }
-    for key in COLUMNS:
-        if key not in row and key in d:
-            row[key] = d[key]
-    row.update(extra)
-    return row
-
-
-def shade_point(ctx: GroupContext, coefficients: np.ndarray):
-    from ..render import shade_sh
-
-    return shade_sh(ctx.gbuffer, coefficients)
-
-
 def run_unit(ctx: GroupContext, unit: Unit, config: SweepConfig, images_dir: Path | None) -> list[dict]:
-    """Rows (one per degree and sample count) of one unit; writes its images if asked."""
-    from ..conventions import n_coefficients
-    from ..metrics import compute_metrics
-    from ..sh.windows import apply_window, negative_irradiance
+    """Rows (one per degree and sample count) of one unit; writes its images if asked.
 
-    rows = []
-    perceptual = _wants_perceptual(unit, config)
-    sets = _coefficient_sets(ctx, unit, config)
-    variance = ctx.gt.variance
-    lum_variance = ctx.gt.luminance_variance
-    for n_samples, full in sets.items():
+    All points of the unit are shaded in one batch through the group's
+    transfer matrices and their metrics computed in one vectorised pass.
+    """
+    from ..conventions import n_coefficients
+    from ..metrics import LUMINANCE, error_statistics_batch, flip_masked, ssim_masked
+    from ..sh.windows import apply_window, sphere_irradiance_batch
+
+    k_max = n_coefficients(config.max_degree)
+    points, batch = [], []
+    for n_samples, full in _coefficient_sets(ctx, unit, config).items():
         for degree in config.degrees:
             k = n_coefficients(degree)
-            raw = full[:k]
-            coeffs, strength = apply_window(raw, unit.window)
-            image = shade_point(ctx, coeffs)
-            metrics = compute_metrics(ctx.gt.image, image, ctx.mask, variance, luminance_noise_variance=lum_variance,
-                                      perceptual=perceptual, exposure=ctx.exposure)
-            exact = ctx.exact[:k]
-            neg_fraction, min_e = negative_irradiance(coeffs)
-            mean_e = float(rec709_luminance(math.pi * coeffs[0] / math.sqrt(4 * math.pi)))
-            extra = {
-                "coeff_rel_error": float(np.linalg.norm(raw - exact) / np.linalg.norm(exact)),
-                "sphere_negative_fraction": neg_fraction,
-                "sphere_min_irradiance_rel": min_e / mean_e if mean_e > 0 else float("nan"),
-                "window_strength": float(strength),
-            }
-            rows.append(_row(unit, n_samples, degree, metrics, extra))
-            if images_dir is not None and degree in config.image_degrees and _stores_images(unit, config, n_samples):
+            coeffs, strength = apply_window(full[:k], unit.window)
+            padded = np.zeros((k_max, 3))
+            padded[:k] = coeffs
+            error = float(np.linalg.norm(full[:k] - ctx.exact[:k]) / np.linalg.norm(ctx.exact[:k]))
+            points.append((n_samples, degree, strength, error))
+            batch.append(padded)
+    coefficients = np.stack(batch, axis=-1)  # (K, 3, P)
+    shaded = ctx.transfer.shade(coefficients)  # (M_gbuffer, 3, P)
+    pixels = shaded[ctx.judged]
+    y = ctx.gt.image[ctx.mask].astype(np.float64)
+    rgb = error_statistics_batch(y, pixels, ctx.gt.variance[ctx.mask])
+    lum = error_statistics_batch(y @ LUMINANCE, np.einsum("mcp,c->mp", pixels, LUMINANCE),
+                                 ctx.gt.luminance_variance[ctx.mask])
+    negative = (pixels < 0).any(axis=1).mean(axis=0)
+    sphere = sphere_irradiance_batch(coefficients)  # (D, 3, P)
+    sphere_neg = (sphere < 0).any(axis=1).mean(axis=0)
+    mean_e = math.pi * rec709_luminance(coefficients[0].T) / math.sqrt(4 * math.pi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sphere_min = rec709_luminance(np.moveaxis(sphere, 1, -1)).min(axis=0) / mean_e
+    perceptual = _wants_perceptual(unit, config)
+    rows = []
+    for p, (n_samples, degree, strength, coeff_error) in enumerate(points):
+        row = {"scene": unit.group.scene, "envmap": unit.group.envmap, "method": unit.method,
+               "sampler": unit.sampler, "n_samples": n_samples, "seed": unit.seed, "window": unit.window,
+               "degree": degree}
+        for key in ("rmse", "rel_rmse", "rel_mse", "mae", "max_error", "psnr", "rel_rmse_debiased",
+                    "mse_debiased", "mse_debiased_stderr", "debiased_z", "gt_noise_rel_rmse"):
+            row[key] = _finite(rgb[key][p])
+        row["luminance_rel_rmse"] = _finite(lum["rel_rmse"][p])
+        row["luminance_rel_rmse_debiased"] = _finite(lum["rel_rmse_debiased"][p])
+        row["negative_fraction"] = float(negative[p])
+        row["sphere_negative_fraction"] = float(sphere_neg[p])
+        row["sphere_min_irradiance_rel"] = _finite(sphere_min[p])
+        row["coeff_rel_error"] = coeff_error
+        row["window_strength"] = float(strength)
+        wants_image = images_dir is not None and degree in config.image_degrees and _stores_images(unit, config)
+        if perceptual or wants_image:
+            image = ctx.gbuffer.scatter(shaded[:, :, p])
+            if perceptual:
+                row["ssim"] = _finite(ssim_masked(ctx.gt.image, image, ctx.mask, ctx.exposure))
+                row["flip"] = _finite(flip_masked(ctx.gt.image, image, ctx.mask))
+            if wants_image:
                 _write_point_images(ctx, unit, n_samples, degree, image, images_dir)
+        rows.append(row)
     return rows
 
 
-def _stores_images(unit: Unit, config: SweepConfig, n_samples) -> bool:
+def _finite(value):
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def _stores_images(unit: Unit, config: SweepConfig) -> bool:
     if unit.method == "quadrature":
         return True
     return bool(config.samplers) and unit.sampler == config.samplers[0] and unit.seed == config.seeds[0] \
