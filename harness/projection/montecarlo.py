@@ -16,9 +16,16 @@ Samplers (all unbiased):
 Random numbers come from numpy's PCG64 seeded with ``seed``; a sample's value
 depends only on its index, so the first N samples of a run with N' > N are
 the samples of a run with N (``uniform``, ``sobol``, ``importance``): one pass
-over N_max yields every smaller N (``n_samples`` may be a list). Radiance
-lookup, basis and sums run in one Dr.Jit kernel; per-segment partial sums are
-accumulated in float64 in a fixed order, so results are reproducible.
+over N_max yields every smaller N (``n_samples`` may be a list).
+
+One Dr.Jit kernel does everything after the random numbers: the sphere
+mapping (for ``uniform``, ``stratified``, ``sobol``, from the numpy unit-square
+points, in float64 as numpy would), Mitsuba's bilinear radiance lookup, the
+basis and the sums. Each kernel lane owns one segment of :data:`SEGMENT`
+consecutive samples and loops over them (a symbolic loop), accumulating
+L Y / p for every coefficient and channel in float64 registers; numpy then
+adds the per-segment sums in a fixed order. No atomics, no per-sample Python
+work, and the result is bitwise reproducible whatever the thread schedule.
 """
 
 from __future__ import annotations
@@ -35,7 +42,8 @@ from ..sh.basis import sh_basis_dr
 
 SAMPLERS = ("uniform", "stratified", "sobol", "importance")
 NESTED_SAMPLERS = ("uniform", "sobol", "importance")
-SEGMENT = 256
+SEGMENT = 256  # samples per kernel lane (one partial sum each)
+UNROLL = 4  # samples per loop iteration in the kernel
 UNIFORM_MIX = 0.1
 
 
@@ -126,14 +134,44 @@ def sample_directions(env: Environment, sampler: str, n: int, seed: int):
     raise ValueError(f"unknown sampler {sampler!r}; choose one of {', '.join(SAMPLERS)}")
 
 
-def environment_lookup_dr(m, env: Environment, direction):
-    """Mitsuba's bilinear envmap lookup in Dr.Jit: Array3f radiance."""
+def _unit_square(sampler: str, n: int, rng):
+    """Unit-square points (n, 2) float64 for the samplers that map them uniformly to the sphere.
+
+    Draws exactly the random numbers :func:`sample_directions` draws, so both
+    give the same samples.
+    """
+    if sampler == "uniform":
+        return rng.random((n, 2))
+    if sampler == "stratified":
+        m = int(math.isqrt(n))
+        jitter = rng.random((m * m, 2))
+        i, j = np.divmod(np.arange(m * m), m)
+        grid = np.stack([(i + jitter[:, 0]) / m, (j + jitter[:, 1]) / m], axis=-1)
+        rest = rng.random((n - m * m, 2))
+        return np.concatenate([grid, rest]) if m * m < n else grid
+    if sampler == "sobol":
+        from scipy.stats import qmc
+
+        engine = qmc.Sobol(d=2, scramble=True, rng=rng)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # balance properties need N = 2^k
+            return engine.random(n)
+    raise ValueError(f"sampler {sampler!r} does not map the unit square uniformly")
+
+
+def _environment_arrays(m, env: Environment):
+    """The bitmap (flat RGB) and world-to-local rotation (row-major 3x3) as Dr.Jit Floats."""
+    rotation = m.Float(np.ascontiguousarray(env.to_world.T, dtype=np.float32).ravel())
+    data = m.Float(np.ascontiguousarray(env.bitmap, dtype=np.float32).ravel())
+    return data, rotation
+
+
+def _bilinear_lookup_dr(m, arrays, height: int, width: int, direction):
     import drjit as dr
 
-    height, width = env.height, env.width
-    rt = env.to_world.T  # world -> local
-    d = [float(rt[r, 0]) * direction.x + float(rt[r, 1]) * direction.y + float(rt[r, 2]) * direction.z
-         for r in range(3)]
+    data, rotation = arrays
+    rt = [[dr.gather(m.Float, rotation, 3 * r + c) for c in range(3)] for r in range(3)]
+    d = [rt[r][0] * direction.x + rt[r][1] * direction.y + rt[r][2] * direction.z for r in range(3)]
     u = dr.atan2(d[0], -d[2]) * (1.0 / (2.0 * math.pi))
     u = u - dr.floor(u)
     v = dr.acos(dr.clip(d[1], -1.0, 1.0)) * (1.0 / math.pi)
@@ -147,7 +185,6 @@ def environment_lookup_dr(m, env: Environment, direction):
     i1 = dr.select(i0 + 1 >= width, 0, i0 + 1)
     j0 = dr.minimum(m.Int32(dr.floor(y)), height - 2)
     fy = y - m.Float(j0)
-    data = m.Float(np.ascontiguousarray(env.bitmap.ravel()))
     out = []
     for ch in range(3):
         def at(j, i):
@@ -159,29 +196,99 @@ def environment_lookup_dr(m, env: Environment, direction):
     return m.Array3f(*out)
 
 
-def _segment_sums(env, directions, pdf, degree, boundaries):
-    """float64 sums of L Y / p over consecutive sample segments: (S, K, 3)."""
+def environment_lookup_dr(m, env: Environment, direction):
+    """Mitsuba's bilinear envmap lookup in Dr.Jit: Array3f radiance at world directions.
+
+    The bitmap and the world-to-local rotation go to the kernel as Dr.Jit
+    arrays (not literals), so another map or rotation of the same size reuses
+    the compiled kernel.
+    """
+    return _bilinear_lookup_dr(m, _environment_arrays(m, env), env.height, env.width, direction)
+
+
+def _sphere_dr(m, u1, u2):
+    """Uniform sphere direction (Array3f) from unit-square Float64 points, float64 math as numpy's."""
     import drjit as dr
 
+    z = 1.0 - 2.0 * u1
+    r = dr.sqrt(dr.maximum(0.0, 1.0 - z * z))
+    sin_phi, cos_phi = dr.sincos((2.0 * math.pi) * u2)
+    return m.Array3f(m.Float(r * cos_phi), m.Float(r * sin_phi), m.Float(z))
+
+
+def _segment_sums(env, degree, boundaries, n, *, unit_square=None, directions=None, pdf=None):
+    """float64 sums of L Y / p over consecutive sample segments: (K * 3, S), row i * 3 + channel.
+
+    Segment s holds samples ``boundaries[s] .. boundaries[s+1]`` (the last
+    ends at ``n``). Samples come either as unit-square points (n, 2) float64,
+    mapped uniformly to the sphere in the kernel (p = 1/(4 pi)), or as world
+    ``directions`` (n, 3) with their ``pdf`` (n,).
+    """
+    import drjit as dr
+
+    from ..sh.basis import _basis_terms
+
     m = backend.array_types()
-    n = directions.shape[0]
-    d = m.Array3f(np.ascontiguousarray(directions.T.astype(np.float32)))
-    inv_pdf = m.Float(np.ascontiguousarray((1.0 / pdf).astype(np.float32)))
-    segment = np.searchsorted(boundaries, np.arange(n), side="right") - 1
-    n_seg = len(boundaries)
-    seg = m.UInt32(np.ascontiguousarray(segment.astype(np.uint32)))
-    radiance = environment_lookup_dr(m, env, d)
-    basis = sh_basis_dr(d, degree)
-    k = len(basis)
-    out = dr.zeros(m.Float64, n_seg * k * 3)
-    for i, y in enumerate(basis):
-        weight = y * inv_pdf
-        for ch in range(3):
-            value = m.Float64(weight * radiance[ch])
-            dr.scatter_reduce(dr.ReduceOp.Add, out, value, seg * (k * 3) + (i * 3 + ch),
-                              mode=dr.ReduceMode.Local)
-    dr.eval(out)
-    return np.asarray(out).reshape(n_seg, k, 3)
+    starts = np.asarray(boundaries, dtype=np.uint32)
+    ends = np.append(starts[1:], np.uint32(n))
+    n_seg = len(starts)
+    if unit_square is not None:
+        u = np.ascontiguousarray(unit_square, dtype=np.float64)
+        u1, u2 = m.Float64(np.ascontiguousarray(u[:, 0])), m.Float64(np.ascontiguousarray(u[:, 1]))
+        inv_pdf = m.Float(4.0 * math.pi)
+
+        def sample(k, active):
+            return _sphere_dr(m, dr.gather(m.Float64, u1, k, active), dr.gather(m.Float64, u2, k, active)), inv_pdf
+    else:
+        d = np.ascontiguousarray(np.asarray(directions, dtype=np.float32).T)
+        dx, dy, dz = (m.Float(np.ascontiguousarray(d[i])) for i in range(3))
+        w = m.Float(np.ascontiguousarray((1.0 / np.asarray(pdf, dtype=np.float64)).astype(np.float32)))
+
+        def sample(k, active):
+            # inactive lanes get (0, 0, 1): a valid direction whose weight is then zeroed
+            z = dr.select(active, dr.gather(m.Float, dz, k, active), 1.0)
+            return m.Array3f(dr.gather(m.Float, dx, k, active), dr.gather(m.Float, dy, k, active),
+                             z), dr.gather(m.Float, w, k, active)
+
+    arrays = _environment_arrays(m, env)
+    k0 = m.UInt32(starts)
+    end = m.UInt32(ends)
+    n_coefficients = (degree + 1) ** 2
+    acc0 = [dr.zeros(m.Float64, n_seg) for _ in range(n_coefficients * 3)]
+
+    def cond(index, acc):
+        return index < end
+
+    def body(index, acc):
+        # UNROLL samples per iteration: their products are summed in float32
+        # registers, then added once to the float64 accumulators, which
+        # divides the (dominant) accumulator traffic by UNROLL.
+        part = [None] * len(acc)
+        one = dr.full(m.Float, 1.0, dr.width(index))
+        for g in range(UNROLL):
+            sample_index = index + g
+            valid = sample_index < end
+            direction, weight = sample(sample_index, valid)
+            radiance = _bilinear_lookup_dr(m, arrays, env.height, env.width, direction)
+            w = [dr.select(valid, radiance[ch] * weight, 0.0) for ch in range(3)]
+            for i, y in _basis_terms(direction.x, direction.y, direction.z, degree, one):
+                for ch in range(3):
+                    j = i * 3 + ch
+                    part[j] = y * w[ch] if g == 0 else dr.fma(y, w[ch], part[j])
+        return index + UNROLL, [a + m.Float64(p) for a, p in zip(acc, part)]
+
+    _, acc = dr.while_loop((k0, acc0), cond, body)
+    dr.eval(acc)
+    dr.sync_thread()
+    return np.stack([np.asarray(a) for a in acc])  # (K * 3, S)
+
+
+def _sums_for(env, degree, sampler, n, seed, boundaries):
+    rng = np.random.default_rng(np.random.PCG64(seed))
+    if sampler == "importance":
+        d, p = _importance(n, rng, env)
+        return _segment_sums(env, degree, boundaries, n, directions=d, pdf=p)
+    return _segment_sums(env, degree, boundaries, n, unit_square=_unit_square(sampler, n, rng))
 
 
 def project_mc(env: Environment, degree: int, sampler: str, n_samples, seed: int) -> dict[int, np.ndarray]:
@@ -193,17 +300,22 @@ def project_mc(env: Environment, degree: int, sampler: str, n_samples, seed: int
     counts = sorted({int(n) for n in np.atleast_1d(n_samples)})
     if sampler not in SAMPLERS:
         raise ValueError(f"unknown sampler {sampler!r}; choose one of {', '.join(SAMPLERS)}")
+    shape = ((degree + 1) ** 2, 3)
     if sampler not in NESTED_SAMPLERS:
         out = {}
         for n in counts:
-            d, p = sample_directions(env, sampler, n, seed)
-            sums = _segment_sums(env, d, p, degree, np.arange(0, n, SEGMENT))
-            out[n] = sums.sum(axis=0) / n
+            sums = _sums_for(env, degree, sampler, n, seed, np.arange(0, n, SEGMENT))
+            out[n] = sums.sum(axis=1).reshape(shape) / n
         return out
     n_max = counts[-1]
-    d, p = sample_directions(env, sampler, n_max, seed)
     boundaries = np.unique(np.concatenate([np.arange(0, n_max, SEGMENT), counts[:-1]]))
-    sums = _segment_sums(env, d, p, degree, boundaries)
+    sums = _sums_for(env, degree, sampler, n_max, seed, boundaries)
     ends = np.append(boundaries[1:], n_max)
-    cumulative = np.cumsum(sums, axis=0)
-    return {n: cumulative[np.searchsorted(ends, n)] / n for n in counts}
+    # running total over segments, in segment order, read off at each count
+    out, total, done = {}, np.zeros(sums.shape[0]), 0
+    for n in counts:
+        last = int(np.searchsorted(ends, n)) + 1
+        total = total + sums[:, done:last].sum(axis=1)
+        done = last
+        out[n] = total.reshape(shape) / n
+    return out

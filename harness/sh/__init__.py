@@ -8,7 +8,7 @@ from .convolution import (
     ramamoorthi_hanrahan_irradiance,
     truncation_bound,
 )
-from .evaluate import irradiance, radiance
+from .evaluate import irradiance, irradiance_dr, radiance, shade_lambertian, shade_lambertian_dr
 
 __all__ = [
     "sh_basis",
@@ -19,5 +19,8 @@ __all__ = [
     "ramamoorthi_hanrahan_irradiance",
     "truncation_bound",
     "irradiance",
+    "irradiance_dr",
     "radiance",
+    "shade_lambertian",
+    "shade_lambertian_dr",
 ]
