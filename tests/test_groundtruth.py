@@ -129,9 +129,14 @@ def test_max_depth_does_not_matter_on_a_convex_sphere(sphere, city):
 
 
 def test_sh_at_band_limit_matches_path_tracing(sphere, tmp_path):
-    """A map that is a degree-L SH function is shaded exactly by SH of degree >= L."""
+    """A map that is a degree-L SH function is shaded exactly by SH of degree >= L.
+
+    L = 4, because odd bands l > 1 vanish from irradiance (Ahat_3 = 0): a
+    degree-3 map would make degree 2 exact too and the check would have no
+    power. Dropping band 4 (degree 3) is detected (measured z ~ 22).
+    """
     spec, assets, gb = sphere
-    degree = 3
+    degree = 4
     env, _ = band_limited(degree, seed=7, height=64)
     gt = _gt(assets, env)
     mask = gt.mask & gb.mask
@@ -139,10 +144,8 @@ def test_sh_at_band_limit_matches_path_tracing(sphere, tmp_path):
     for d in (degree, degree + 2):
         agrees, m = _check(gt, shade_sh(gb, coefficients.truncated(d)), mask, tmp_path, f"sh{d}")
         assert agrees, f"SH degree {d} on a degree-{degree} map: {_describe(m)}"
-    # the check has power: dropping the map's degree-2 band is detected
-    truncated = shade_sh(gb, coefficients.truncated(1))
-    agrees, m = _check(gt, truncated, mask)
-    assert not agrees and m.debiased_z > Z_LIMIT, _describe(m)
+    agrees, m = _check(gt, shade_sh(gb, coefficients.truncated(degree - 1)), mask)
+    assert not agrees and m.debiased_z > Z_LIMIT, f"degree {degree - 1} not caught: {_describe(m)}"
 
 
 @pytest.mark.parametrize("envmap", ["city", "forest"])

@@ -94,8 +94,9 @@ def validate_settings(s: GroundTruthSettings) -> None:
                               "e.g. --spp 1024")
     if s.sampler not in SAMPLERS:
         raise InputValueError(f"GT sampler must be one of {', '.join(SAMPLERS)}, got {s.sampler!r}")
-    if isinstance(s.seed, bool) or not isinstance(s.seed, (int, np.integer)) or not 0 <= s.seed < 2**30:
-        raise InputValueError(f"seed must be an integer in [0, 2^30), got {s.seed!r}")
+    # Mitsuba seeds are 32-bit; passes use (2 seed + half) * 2^16 + pass
+    if isinstance(s.seed, bool) or not isinstance(s.seed, (int, np.integer)) or not 0 <= s.seed < 2**15:
+        raise InputValueError(f"GT seed must be an integer in [0, 32768), got {s.seed!r}")
     if isinstance(s.max_depth, bool) or not isinstance(s.max_depth, (int, np.integer)) or not (
             s.max_depth == -1 or s.max_depth >= 1):
         raise InputValueError(f"max_depth must be -1 (unlimited) or >= 1 (2 = direct light with shadows), "

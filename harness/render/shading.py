@@ -62,8 +62,6 @@ def shade_sh(gbuffer: GBuffer, coefficients) -> np.ndarray:
     coefficients : SHCoefficients or array ((L+1)^2, 3)
         Radiance coefficients L_lm, world frame (``harness.conventions``).
     """
-    import drjit as dr
-
     from ..sh.evaluate import evaluate_dr
 
     values = coefficient_values(coefficients)
@@ -75,7 +73,6 @@ def shade_sh(gbuffer: GBuffer, coefficients) -> np.ndarray:
     # albedo / pi * E fused into the same kernel as the SH evaluation
     channels = [e[0] * a.x * inv_pi, e[1] * a.y * inv_pi, e[2] * a.z * inv_pi]
     out = _to_numpy(channels).reshape(gbuffer.n_covered, gbuffer.samples_per_pixel, 3).mean(axis=1)
-    dr.sync_thread()
     return gbuffer.scatter(out)
 
 
