@@ -80,3 +80,12 @@ def test_render_user_errors_are_one_line(tmp_path, capsys, extra, message, varia
     assert _render(tmp_path, *extra) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("shbench render: error:") and message in err and "\n" not in err
+
+
+def test_cuda_variant_without_gpu_is_a_user_error(tmp_path, capsys, variant):
+    from harness.backend import cuda_available
+
+    if cuda_available():
+        pytest.skip("a CUDA device is present")
+    assert _render(tmp_path, "--variant", "cuda_ad_rgb") == 2
+    assert "needs an NVIDIA GPU" in capsys.readouterr().err

@@ -18,9 +18,9 @@ SCHEMA = "shbench.render/1"
 
 
 def add_parser(sub):
-    from ..render.groundtruth import DEFAULT_SAMPLER, DEFAULT_SPP, SAMPLERS as GT_SAMPLERS
-    from ..backend import VARIANTS
     from ..projection import METHODS, SAMPLERS
+    from ..render.groundtruth import DEFAULT_SAMPLER, DEFAULT_SPP, VARIANTS
+    from ..render.groundtruth import SAMPLERS as GT_SAMPLERS
 
     p = sub.add_parser(
         "render", help="path-trace a scene with Mitsuba and compare it with SH shading",
@@ -81,8 +81,8 @@ def run(args) -> int:
     from ..projection import project
     from ..render import (GroundTruthCache, GroundTruthSettings, beauty_ground_truth, beauty_sh,
                           build_gbuffer, render_ground_truth, shade_sh)
-    from ..render.output import heat_map_rgb, preview, signed_relative_error, error_limit, write_exr, \
-        write_png, write_side_by_side
+    from ..render.output import (error_limit, heat_map_rgb, preview, signed_relative_error, write_exr,
+                                 write_png, write_side_by_side)
     from ..scene import build_assets, load_scene
 
     _validate(args)

@@ -142,6 +142,9 @@ def build_gbuffer(assets, *, subpixel: int = 1, scene=None) -> GBuffer:
     hit_fraction = valid.mean(axis=2).astype(np.float32)
     mask = valid.all(axis=2)
     index = np.flatnonzero(mask.ravel())
-    flat = lambda a: np.ascontiguousarray(a.reshape(height * width, n_samples, 3)[index])  # noqa: E731
+
+    def flat(a):
+        return np.ascontiguousarray(a.reshape(height * width, n_samples, 3)[index])
+
     return GBuffer(width, height, s, mask, hit_fraction, index, flat(normals), flat(positions),
                    flat(albedo), view.astype(np.float32))

@@ -33,6 +33,9 @@ CACHE_ENV = "SHBENCH_CACHE_DIR"
 SAMPLERS = ("multijitter", "stratified", "ldsampler", "orthogonal", "independent")
 DEFAULT_SAMPLER = "multijitter"
 DEFAULT_SPP = 1024
+# Vectorised variants only: the G-buffer and the SH evaluator trace whole images
+# at once, which ``scalar_rgb`` cannot.
+VARIANTS = ("auto", "llvm_ad_rgb", "cuda_ad_rgb")
 # One Mitsuba pass traces width*height*spp paths at once; beyond this many the
 # wavefront state needs several GB, so larger renders are split into passes.
 MAX_SAMPLES_PER_PASS = 1 << 23
@@ -101,8 +104,9 @@ def validate_settings(s: GroundTruthSettings) -> None:
             s.max_depth == -1 or s.max_depth >= 1):
         raise InputValueError(f"max_depth must be -1 (unlimited) or >= 1 (2 = direct light with shadows), "
                               f"got {s.max_depth!r}")
-    if s.variant not in backend.VARIANTS:
-        raise InputValueError(f"variant must be one of {', '.join(backend.VARIANTS)}, got {s.variant!r}")
+    if s.variant not in VARIANTS:
+        raise InputValueError(f"variant must be one of {', '.join(VARIANTS)} (vectorised, for whole-image "
+                              f"G-buffers), got {s.variant!r}")
 
 
 @dataclass(frozen=True, eq=False)
