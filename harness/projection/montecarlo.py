@@ -30,8 +30,10 @@ work, and the result is bitwise reproducible whatever the thread schedule.
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
+import weakref
 
 import numpy as np
 
@@ -44,6 +46,7 @@ SAMPLERS = ("uniform", "stratified", "sobol", "importance")
 NESTED_SAMPLERS = ("uniform", "sobol", "importance")
 SEGMENT = 256  # samples per kernel lane (one partial sum each)
 UNROLL = 4  # samples per loop iteration in the kernel
+FROZEN_LIMIT = 256  # recorded kernel configurations kept (kind x degree x map size)
 UNIFORM_MIX = 0.1
 
 
@@ -159,11 +162,36 @@ def _unit_square(sampler: str, n: int, rng):
     raise ValueError(f"sampler {sampler!r} does not map the unit square uniformly")
 
 
+def _aligned(values, dtype, alignment: int = 64) -> np.ndarray:
+    """A C-contiguous copy of ``values`` whose data starts on an ``alignment``-byte boundary.
+
+    Dr.Jit maps numpy memory without copying and specialises kernels on whether
+    it is aligned; always-aligned inputs keep the frozen kernel to one recording.
+    """
+    values = np.asarray(values)
+    itemsize = np.dtype(dtype).itemsize
+    raw = np.empty(values.size + alignment // itemsize, dtype=dtype)
+    offset = (-raw.ctypes.data % alignment) // itemsize
+    out = raw[offset:offset + values.size].reshape(values.shape)
+    out[...] = values
+    return out
+
+
+_ENVIRONMENT_ARRAYS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
 def _environment_arrays(m, env: Environment):
-    """The bitmap (flat RGB) and world-to-local rotation (row-major 3x3) as Dr.Jit Floats."""
-    rotation = m.Float(np.ascontiguousarray(env.to_world.T, dtype=np.float32).ravel())
-    data = m.Float(np.ascontiguousarray(env.bitmap, dtype=np.float32).ravel())
-    return data, rotation
+    """The bitmap (flat RGB) and world-to-local rotation (row-major 3x3) as Dr.Jit Floats.
+
+    Kept per Environment (which is immutable) and back-end, so repeated
+    projections of one map upload its bitmap once.
+    """
+    per_env = _ENVIRONMENT_ARRAYS.setdefault(env, {})
+    if m.__name__ not in per_env:
+        data = m.Float(_aligned(env.bitmap.ravel(), np.float32))
+        rotation = m.Float(_aligned(env.to_world.T.ravel(), np.float32))  # world -> local
+        per_env[m.__name__] = (data, rotation)
+    return per_env[m.__name__]
 
 
 def _bilinear_lookup_dr(m, arrays, height: int, width: int, direction):
@@ -216,6 +244,77 @@ def _sphere_dr(m, u1, u2):
     return m.Array3f(m.Float(r * cos_phi), m.Float(r * sin_phi), m.Float(z))
 
 
+def _segment_kernel(kind: str, degree: int, height: int, width: int, unroll: int,
+                    samples: tuple, k0, end, zero, data, rotation) -> list:
+    """Per-segment float64 sums (K * 3 Float64 of width S) of L Y / p; pure Dr.Jit.
+
+    ``kind`` is ``"sphere"`` (``samples`` = unit-square u1, u2 Float64, mapped
+    uniformly, p = 1/(4 pi)) or ``"directions"`` (``samples`` = x, y, z, 1/p
+    Floats). Lane s sums samples ``k0[s] .. end[s]``; ``zero`` (S,) starts the
+    sums. Every array the kernel reads is an argument, so
+    :func:`_frozen_segment_kernel` can replay it.
+    """
+    import drjit as dr
+
+    from ..sh.basis import _basis_terms
+
+    m = backend.array_types()
+    arrays = (data, rotation)
+    if kind == "sphere":
+        u1, u2 = samples
+        inv_pdf = 4.0 * math.pi
+
+        def sample(k, active):
+            return _sphere_dr(m, dr.gather(m.Float64, u1, k, active), dr.gather(m.Float64, u2, k, active)), inv_pdf
+    else:
+        dx, dy, dz, w = samples
+
+        def sample(k, active):
+            # inactive lanes get (0, 0, 1): a valid direction whose weight is then zeroed
+            z = dr.select(active, dr.gather(m.Float, dz, k, active), 1.0)
+            return (m.Array3f(dr.gather(m.Float, dx, k, active), dr.gather(m.Float, dy, k, active), z),
+                    dr.gather(m.Float, w, k, active))
+
+    n_values = 3 * (degree + 1) ** 2
+
+    def cond(index, acc):
+        return index < end
+
+    def body(index, acc):
+        # ``unroll`` samples per iteration: their products are summed in float32
+        # registers, then added once to the float64 accumulators, which divides
+        # the (dominant) accumulator traffic by ``unroll``.
+        part = [None] * n_values
+        one = m.Float(1.0)
+        for g in range(unroll):
+            sample_index = index + g
+            valid = sample_index < end
+            direction, weight = sample(sample_index, valid)
+            radiance = _bilinear_lookup_dr(m, arrays, height, width, direction)
+            w = [dr.select(valid, radiance[ch] * weight, 0.0) for ch in range(3)]
+            for i, y in _basis_terms(direction.x, direction.y, direction.z, degree, one):
+                for ch in range(3):
+                    j = i * 3 + ch
+                    part[j] = y * w[ch] if g == 0 else dr.fma(y, w[ch], part[j])
+        return index + unroll, [a + m.Float64(p) for a, p in zip(acc, part)]
+
+    _, acc = dr.while_loop((k0, [zero] * n_values), cond, body)
+    return acc
+
+
+@functools.lru_cache(maxsize=None)
+def _frozen_segment_kernel():
+    """:func:`_segment_kernel` under ``dr.freeze``: traced once per (kind, degree, map size).
+
+    Tracing the kernel (thousands of operations at degree 8) costs more than
+    running it below ~1e5 samples; a frozen function replays the recorded
+    kernel. ``limit`` bounds the recordings kept (one per configuration).
+    """
+    import drjit as dr
+
+    return dr.freeze(_segment_kernel, limit=FROZEN_LIMIT, warn_after=FROZEN_LIMIT)
+
+
 def _segment_sums(env, degree, boundaries, n, *, unit_square=None, directions=None, pdf=None):
     """float64 sums of L Y / p over consecutive sample segments: (K * 3, S), row i * 3 + channel.
 
@@ -226,61 +325,44 @@ def _segment_sums(env, degree, boundaries, n, *, unit_square=None, directions=No
     """
     import drjit as dr
 
-    from ..sh.basis import _basis_terms
-
     m = backend.array_types()
     starts = np.asarray(boundaries, dtype=np.uint32)
-    ends = np.append(starts[1:], np.uint32(n))
-    n_seg = len(starts)
+    k0 = m.UInt32(_aligned(starts, np.uint32))
+    end = m.UInt32(_aligned(np.append(starts[1:], np.uint32(n)), np.uint32))
     if unit_square is not None:
-        u = np.ascontiguousarray(unit_square, dtype=np.float64)
-        u1, u2 = m.Float64(np.ascontiguousarray(u[:, 0])), m.Float64(np.ascontiguousarray(u[:, 1]))
-        inv_pdf = m.Float(4.0 * math.pi)
-
-        def sample(k, active):
-            return _sphere_dr(m, dr.gather(m.Float64, u1, k, active), dr.gather(m.Float64, u2, k, active)), inv_pdf
+        u = np.asarray(unit_square, dtype=np.float64)
+        kind = "sphere"
+        samples = tuple(m.Float64(_aligned(u[:, i], np.float64)) for i in range(2))
     else:
-        d = np.ascontiguousarray(np.asarray(directions, dtype=np.float32).T)
-        dx, dy, dz = (m.Float(np.ascontiguousarray(d[i])) for i in range(3))
-        w = m.Float(np.ascontiguousarray((1.0 / np.asarray(pdf, dtype=np.float64)).astype(np.float32)))
+        kind = "directions"
+        d = np.asarray(directions, dtype=np.float32)
+        inv_pdf = (1.0 / np.asarray(pdf, dtype=np.float64)).astype(np.float32)
+        samples = tuple(m.Float(_aligned(c, np.float32)) for c in (d[:, 0], d[:, 1], d[:, 2], inv_pdf))
+    data, rotation = _environment_arrays(m, env)
+    zero = dr.opaque(m.Float64, 0.0, len(starts))  # opaque: a literal's width would be recorded
+    acc = _frozen_segment_kernel()(kind, degree, env.height, env.width, UNROLL,
+                                   samples, k0, end, zero, data, rotation)
+    return _pack_rows(m, acc)
 
-        def sample(k, active):
-            # inactive lanes get (0, 0, 1): a valid direction whose weight is then zeroed
-            z = dr.select(active, dr.gather(m.Float, dz, k, active), 1.0)
-            return m.Array3f(dr.gather(m.Float, dx, k, active), dr.gather(m.Float, dy, k, active),
-                             z), dr.gather(m.Float, w, k, active)
 
-    arrays = _environment_arrays(m, env)
-    k0 = m.UInt32(starts)
-    end = m.UInt32(ends)
-    n_coefficients = (degree + 1) ** 2
-    acc0 = [dr.zeros(m.Float64, n_seg) for _ in range(n_coefficients * 3)]
+def _pack_rows(m, rows) -> np.ndarray:
+    """(R, S) numpy array from R evaluated Dr.Jit arrays of width S, via one buffer.
 
-    def cond(index, acc):
-        return index < end
+    R small scatters (about 10 us each) beat R numpy conversions (about 20 us
+    each); the stride is opaque, so the kernels do not depend on S
+    (``ArrayXf64(...).numpy()`` compiles a new kernel for every width).
+    """
+    import drjit as dr
 
-    def body(index, acc):
-        # UNROLL samples per iteration: their products are summed in float32
-        # registers, then added once to the float64 accumulators, which
-        # divides the (dominant) accumulator traffic by UNROLL.
-        part = [None] * len(acc)
-        one = dr.full(m.Float, 1.0, dr.width(index))
-        for g in range(UNROLL):
-            sample_index = index + g
-            valid = sample_index < end
-            direction, weight = sample(sample_index, valid)
-            radiance = _bilinear_lookup_dr(m, arrays, env.height, env.width, direction)
-            w = [dr.select(valid, radiance[ch] * weight, 0.0) for ch in range(3)]
-            for i, y in _basis_terms(direction.x, direction.y, direction.z, degree, one):
-                for ch in range(3):
-                    j = i * 3 + ch
-                    part[j] = y * w[ch] if g == 0 else dr.fma(y, w[ch], part[j])
-        return index + UNROLL, [a + m.Float64(p) for a, p in zip(acc, part)]
-
-    _, acc = dr.while_loop((k0, acc0), cond, body)
-    dr.eval(acc)
+    width = dr.width(rows[0])
+    out = dr.empty(type(rows[0]), len(rows) * width)
+    lane = dr.arange(m.UInt32, width)
+    stride = dr.opaque(m.UInt32, width)
+    for j, row in enumerate(rows):
+        dr.scatter(out, row, lane + stride * j)
+    dr.eval(out)
     dr.sync_thread()
-    return np.stack([np.asarray(a) for a in acc])  # (K * 3, S)
+    return np.asarray(out).reshape(len(rows), width)
 
 
 def _sums_for(env, degree, sampler, n, seed, boundaries):
