@@ -342,6 +342,7 @@ def _segment_sums(env, degree, boundaries, n, *, unit_square=None, directions=No
     zero = dr.opaque(m.Float64, 0.0, len(starts))  # opaque: a literal's width would be recorded
     acc = _frozen_segment_kernel()(kind, degree, env.height, env.width, UNROLL,
                                    samples, k0, end, zero, data, rotation)
+    dr.eval(acc)  # one kernel for all sums (a frozen function's outputs already are)
     return _pack_rows(m, acc)
 
 
