@@ -14,6 +14,9 @@ from pathlib import Path
 
 from .errors import UserError
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
 
 @contextlib.contextmanager
 def atomic_path(path, suffix: str | None = None):
@@ -23,6 +26,7 @@ def atomic_path(path, suffix: str | None = None):
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix, dir=path.parent)
         os.close(fd)
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; results are meant to be shared
     except PermissionError:
         raise UserError(f"no permission to write in {path.parent}; choose another output folder with -o") from None
     except OSError as error:

@@ -44,10 +44,16 @@ def sh_function(l: int, m: int, height: int = 128, width: int | None = None, off
 
 
 def band_limited_coefficients(degree: int, seed: int = 0) -> np.ndarray:
-    """Random coefficients ((L+1)^2, 3) with a DC term keeping radiance > 0."""
+    """Random coefficients ((L+1)^2, 3): radiance varies by tens of percent, stays >= 20 % of its mean."""
     rng = np.random.default_rng(seed)
-    c = rng.normal(size=(n_coefficients(degree), 3)) * 0.15
+    c = rng.normal(size=(n_coefficients(degree), 3)) * 0.3
     c[0] = 2.0 * np.sqrt(4 * np.pi) * (1.0 + 0.2 * rng.random(3))
+    from ..sh.windows import fibonacci_sphere
+
+    values = sh_basis(fibonacci_sphere(4096), degree) @ c
+    mean = c[0] / np.sqrt(4 * np.pi)
+    lift = np.maximum(0.0, 0.2 * mean - values.min(axis=0))  # raise the DC term where the map dips too low
+    c[0] += lift * np.sqrt(4 * np.pi)
     return c
 
 

@@ -20,7 +20,25 @@ def _plt():
     return plt
 
 
+def _plain_log_labels(fig) -> None:
+    """Plain-text tick labels: mathtext labels of log axes cost seconds per figure."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator
+
+    label = FuncFormatter(lambda v, _: f"{v:g}")
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            if axis.get_scale() == "log":
+                axis.set_major_locator(LogLocator(base=10, numticks=6))
+                axis.set_major_formatter(label)
+                axis.set_minor_locator(NullLocator())
+
+
 def _png(fig) -> bytes:
+    _plain_log_labels(fig)
+    # no tight_layout: on grids of log axes it costs seconds per figure
+    height = fig.get_size_inches()[1]
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.35 / height + 0.02, top=1 - 0.55 / height,
+                        wspace=0.35, hspace=0.45)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=90)
     _plt().close(fig)
@@ -43,6 +61,10 @@ def error_vs_samples(rows, scene: str, metric: str = "rel_rmse_debiased") -> byt
     mc = [r for r in rows if r["method"] == "mc" and r["scene"] == scene and r["window"] == "none"]
     if not mc:
         return None
+    series = defaultdict(lambda: defaultdict(list))  # (envmap, sampler, degree) -> N -> values
+    for r in mc:
+        if _finite(r[metric]):
+            series[(r["envmap"], r["sampler"], r["degree"])][r["n_samples"]].append(r[metric])
     plt = _plt()
     envmaps = list(dict.fromkeys(r["envmap"] for r in mc))
     samplers = list(dict.fromkeys(r["sampler"] for r in mc))
@@ -56,10 +78,7 @@ def error_vs_samples(rows, scene: str, metric: str = "rel_rmse_debiased") -> byt
         for j, sampler in enumerate(samplers):
             ax = axes[i, j]
             for color, degree in zip(colors, degrees):
-                by_n = defaultdict(list)
-                for r in mc:
-                    if r["envmap"] == env and r["sampler"] == sampler and r["degree"] == degree and _finite(r[metric]):
-                        by_n[r["n_samples"]].append(r[metric])
+                by_n = series.get((env, sampler, degree))
                 if not by_n:
                     continue
                 ns = sorted(by_n)
@@ -73,7 +92,7 @@ def error_vs_samples(rows, scene: str, metric: str = "rel_rmse_debiased") -> byt
                     ax.plot(ns, ref, "k--", lw=0.8, label="N^-1/2" if (i, j) == (0, 0) else None)
             ax.set_xscale("log")
             ax.set_yscale("log")
-            ax.grid(True, which="both", alpha=0.25)
+            ax.grid(True, alpha=0.25)
             if i == 0:
                 ax.set_title(sampler, fontsize=9)
             if j == 0:
@@ -83,7 +102,6 @@ def error_vs_samples(rows, scene: str, metric: str = "rel_rmse_debiased") -> byt
             ax.tick_params(labelsize=7)
     axes[0, 0].legend(fontsize=6, loc="upper right")
     fig.suptitle(f"{scene}: error vs sample count (median and min-max over seeds; dotted: quadrature)", fontsize=10)
-    fig.tight_layout()
     return _png(fig)
 
 
@@ -115,13 +133,12 @@ def error_vs_degree(rows, groups: dict, scene: str, metric: str = "rel_rmse_debi
         ax.set_title(env, fontsize=9)
         ax.set_xlabel("SH degree L", fontsize=8)
         ax.set_ylabel(metric, fontsize=8)
-        ax.grid(True, which="both", alpha=0.25)
+        ax.grid(True, alpha=0.25)
         ax.tick_params(labelsize=7)
     for k in range(len(envmaps), n_rows * n_cols):
         axes[k // n_cols, k % n_cols].axis("off")
     axes[0, 0].legend(fontsize=6)
     fig.suptitle(f"{scene}: error vs SH degree", fontsize=10)
-    fig.tight_layout()
     return _png(fig)
 
 
@@ -154,5 +171,4 @@ def window_tradeoff(rows, scene: str) -> bytes | None:
     axes[1, 0].set_ylabel("min E / mean E (sphere)", fontsize=8)
     axes[0, 0].legend(fontsize=6)
     fig.suptitle(f"{scene}: windowing - error cost vs ringing (negative irradiance)", fontsize=10)
-    fig.tight_layout()
     return _png(fig)

@@ -8,6 +8,7 @@ odd l > 1 vanish, even l >= 2:
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -65,6 +66,7 @@ def ramamoorthi_hanrahan_irradiance(normals, radiance_coefficients) -> np.ndarra
     )
 
 
+@functools.lru_cache(maxsize=None)
 def truncation_bound(degree: int) -> float:
     """Fraction of the clamped-cosine kernel's energy beyond ``degree``.
 

@@ -23,6 +23,8 @@ Example (``configs/default-sweep.toml``)::
     max_depth = 2
     resolution = 64
     seed = 0
+    subpixel = 2                   # G-buffer rays per pixel side: the SH image averages the
+                                   # pixel footprint like the GT's box filter
 
     [report]
     image_degrees = [0, 1, 2, 4, 8]
@@ -60,6 +62,7 @@ class GroundTruthConfig:
     resolution: int = 64
     seed: int = 0
     variant: str = "auto"
+    subpixel: int = 2
 
 
 @dataclass(frozen=True)
@@ -165,7 +168,7 @@ def validate(c: SweepConfig) -> None:
     g = c.ground_truth
     if not isinstance(g, GroundTruthConfig):
         raise UserError("ground_truth must be a table")
-    for key, lo in (("spp", 2), ("resolution", 1)):
+    for key, lo in (("spp", 2), ("resolution", 1), ("subpixel", 1)):
         v = getattr(g, key)
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             raise UserError(f"ground_truth.{key} must be an integer >= {lo}, got {v!r}")

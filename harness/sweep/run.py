@@ -103,7 +103,7 @@ def prepare_group(group: Group, config: SweepConfig) -> GroupContext:
                                                               max_depth=g.max_depth, variant=g.variant))
     seconds["ground_truth"] = time.perf_counter() - t
     t = time.perf_counter()
-    gbuffer = build_gbuffer(assets)
+    gbuffer = build_gbuffer(assets, subpixel=g.subpixel)
     seconds["gbuffer"] = time.perf_counter() - t
     mask = gt.mask & gbuffer.mask
     if not mask.any():
