@@ -13,7 +13,7 @@ import sys
 
 from .errors import UserError
 
-COMMANDS = ("project", "envmaps", "render", "sweep", "report", "compare")
+COMMANDS = ("project", "envmaps", "render", "sweep", "report", "compare", "bench")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,104 @@
+"""``shbench bench``: timings of projection and shading, side by side with baselines.
+
+One run times every case of :func:`~harness.bench.suite.default_cases` -
+exact quadrature (1024 x 512 at degrees 2-16, 4096 x 2048 at 16 and 32),
+Monte Carlo projection (1e5 and 1e6 samples, degree 8), SH shading of
+512^2 and 1920 x 1080 G-buffers (degrees 2, 4, 8), and SH irradiance against
+the brute-force per-pixel sum over all texels at 128^2 - with plain numpy and
+sphericart + numpy beside ours, the machine's measured rates and each case's
+floor, and the peak memory of a 4096 x 2048 degree-16 projection measured in
+a fresh process. :class:`BenchResult` is the results file's content
+(:func:`BenchResult.to_json`); :func:`format_table` prints it.
+
+>>> from harness.bench import run_benchmark, format_table  # doctest: +SKIP
+>>> print(format_table(run_benchmark(quick=True)))  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import time
+
+from .machine import Rates, limit_threads, machine_info, measure_rates, versions
+from .results import SCHEMA, SCHEMA_VERSION, BenchResult, check_results_document, format_table
+from .suite import (FULL_BUDGET_S, FULL_REPEATS, QUICK_BUDGET_S, QUICK_REPEATS, Case, CaseResult, Timing,
+                    default_cases, peak_rss_bytes, run_case)
+
+
+def run_benchmark(*, quick: bool = False, repeats: int | None = None, variant: str = "auto",
+                  threads: int | None = None, baselines: bool = True, memory_check: bool = True,
+                  scale: float = 1.0, only: str | None = None, progress=None) -> BenchResult:
+    """Run the benchmark and return its results.
+
+    Parameters
+    ----------
+    quick : bool
+        Fewer repeats (:data:`QUICK_REPEATS`) and a smaller time budget per
+        implementation (:data:`QUICK_BUDGET_S` s); same cases and sizes.
+    repeats : int, optional
+        Timed repeats per implementation after the warm-up call (default
+        :data:`FULL_REPEATS`, or :data:`QUICK_REPEATS` with ``quick``).
+    variant : {"auto", "llvm_ad_rgb", "cuda_ad_rgb"}
+        Back-end of the Dr.Jit parts (``harness.backend``).
+    threads : int, optional
+        Threads for Dr.Jit and (with threadpoolctl) BLAS/OpenMP; default: as configured.
+    baselines : bool
+        Time the numpy / sphericart baselines (and the brute force) too.
+    memory_check : bool
+        Measure the 4096 x 2048 degree-16 projection's peak RSS in a fresh process.
+    scale : float
+        Multiply every size by this (< 1 only for smoke tests; targets then do not apply).
+    only : str, optional
+        Run only the cases whose id contains this substring.
+    progress : callable(str), optional
+        Called with a line before each timed implementation.
+    """
+    from .. import backend
+    from .baselines import sphericart_available
+
+    if repeats is not None and repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    if not scale > 0:
+        raise ValueError(f"scale must be > 0, got {scale}")
+    name = backend.use_variant(variant)
+    start = time.perf_counter()
+    load_start = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    n_repeats = repeats if repeats is not None else (QUICK_REPEATS if quick else FULL_REPEATS)
+    budget = QUICK_BUDGET_S if quick else FULL_BUDGET_S
+    use_sphericart = baselines and sphericart_available()
+    cases = [c for c in default_cases(scale=scale) if only is None or only in c.id]
+    notes = []
+    if baselines and not use_sphericart:
+        notes.append("sphericart not installed (pip install 'shbench[bench]'): its baseline is left out")
+    with limit_threads(threads):
+        info = machine_info()
+        if progress is not None:
+            progress("measuring machine rates")
+        rates = measure_rates()
+        results = []
+        for case in cases:
+            if not baselines and case.kind == "bruteforce":
+                continue
+            results.append(run_case(case, repeats=n_repeats, budget_s=budget, sphericart=use_sphericart,
+                                    baselines=baselines, progress=progress))
+    memory = None
+    if memory_check:
+        from .memory import projection_memory
+
+        if progress is not None:
+            progress("memory check: 4096x2048 L16 in a fresh process")
+        memory = projection_memory(max(2, int(round(2048 * scale))), max(1, int(round(4096 * scale))), 16)
+    settings = {"quick": quick, "repeats": n_repeats, "budget_s_per_implementation": budget, "variant": name,
+                "threads": threads, "scale": scale, "only": only, "baselines": baselines,
+                "load_average_start": load_start,
+                "load_average_end": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+                "timing": "warm-up call, then median of repeats with gc off; Dr.Jit timed to "
+                          "completion (dr.eval + dr.sync_thread)"}
+    created = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    return BenchResult(created, settings, info, versions(), rates, results, memory, peak_rss_bytes(),
+                       time.perf_counter() - start, notes)
+
+
+__all__ = ["SCHEMA", "SCHEMA_VERSION", "BenchResult", "Case", "CaseResult", "Rates", "Timing",
+           "check_results_document", "default_cases", "format_table", "run_benchmark"]

@@ -1,0 +1,134 @@
+"""A benchmark run as data: the results file's schema, and the printed table."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..errors import UserError
+from .machine import Rates
+from .suite import CaseResult
+
+SCHEMA = "shbench-bench"
+SCHEMA_VERSION = 1
+
+
+@dataclass
+class BenchResult:
+    """Everything one ``shbench bench`` run measured."""
+
+    created: str
+    settings: dict
+    machine: dict
+    versions: dict
+    rates: Rates
+    cases: list[CaseResult]
+    memory_check: dict | None = None
+    peak_rss_bytes: int = 0
+    wall_s: float = 0.0
+    notes: list[str] = field(default_factory=list)
+
+    def case(self, case_id: str) -> CaseResult:
+        for c in self.cases:
+            if c.id == case_id:
+                return c
+        raise KeyError(case_id)
+
+    def targets(self) -> list[dict]:
+        """Each target of the issue: case, target, measured median, met."""
+        out = []
+        for c in self.cases:
+            if c.target_s is not None:
+                out.append({"case": c.id, "target_s": c.target_s, "median_s": c.ours.median_s,
+                            "met": c.ours.median_s <= c.target_s})
+        for c in self.cases:
+            if "numpy" in c.timings:
+                ratio = c.ratios()["numpy"]
+                out.append({"case": c.id, "target": ">= 10x faster than numpy", "ratio": ratio, "met": ratio >= 10.0})
+        if self.memory_check is not None:
+            out.append({"case": "memory: quadrature 4096x2048 L16", "limit_bytes": self.memory_check.get("limit_bytes"),
+                        "peak_rss_bytes": self.memory_check.get("peak_rss_bytes"), "met": bool(self.memory_check.get("ok"))})
+        return out
+
+    def to_json(self) -> dict:
+        return {
+            "schema": SCHEMA,
+            "schema_version": SCHEMA_VERSION,
+            "created": self.created,
+            "settings": self.settings,
+            "machine": self.machine,
+            "versions": self.versions,
+            "rates": self.rates.to_json(),
+            "cases": [c.to_json(self.rates) for c in self.cases],
+            "memory_check": self.memory_check,
+            "targets": self.targets(),
+            "peak_rss_bytes": self.peak_rss_bytes,
+            "wall_s": self.wall_s,
+            "notes": list(self.notes),
+        }
+
+
+def check_results_document(doc) -> dict:
+    """Validate a loaded results file's schema and version; return it.
+
+    Raises :class:`UserError` for another kind of file or a version this
+    harness does not know (newer files need a newer shbench).
+    """
+    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
+        raise UserError(f"not a shbench bench results file (expected schema {SCHEMA!r})")
+    version = doc.get("schema_version")
+    if version != SCHEMA_VERSION:
+        raise UserError(f"bench results schema_version {version!r} is not supported "
+                        f"(this shbench reads version {SCHEMA_VERSION}); re-run `shbench bench`")
+    return doc
+
+
+def _ms(seconds: float) -> str:
+    ms = seconds * 1e3
+    if ms >= 100:
+        return f"{ms:,.0f}"
+    if ms >= 10:
+        return f"{ms:.1f}"
+    return f"{ms:.2f}"
+
+
+def format_table(result: BenchResult) -> str:
+    """Fixed-width table: one line per implementation, times in ms, ratios to ours."""
+    head = (f"{'case':<34} {'implementation':<21} {'median ms':>10} {'min ms':>9} {'n':>3} "
+            f"{'x ours':>8} {'floor ms':>9} {'/floor':>7}  target")
+    lines = [head, "-" * len(head)]
+    for c in result.cases:
+        ratios = c.ratios()
+        floor_s = c.floor.seconds(result.rates) if c.floor is not None else None
+        for i, (name, t) in enumerate(c.timings.items()):
+            label = c.id if i == 0 else ""
+            if name == "ours":
+                ratio = ""
+                floor = _ms(floor_s) if floor_s is not None else ""
+                over = f"{t.median_s / floor_s:.1f}" if floor_s else ""
+                target = ""
+                if c.target_s is not None:
+                    ok = "met" if t.median_s <= c.target_s else "MISSED"
+                    target = f"<= {_ms(c.target_s)} ms {ok}"
+            else:
+                ratio = f"{ratios[name]:.1f}x"
+                floor = over = target = ""
+            lines.append(f"{label:<34} {name:<21} {_ms(t.median_s):>10} {_ms(t.min_s):>9} {len(t.seconds):>3} "
+                         f"{ratio:>8} {floor:>9} {over:>7}  {target}")
+    r = result.rates
+    lines.append("")
+    lines.append(f"machine: {result.machine.get('cpu')}, {result.machine.get('drjit_threads')} Dr.Jit threads, "
+                 f"variant {result.settings.get('variant')}; load average at start "
+                 f"{result.settings.get('load_average_start')}")
+    lines.append(f"measured rates: float32 {r.float32_flops / 1e9:.0f} GFLOP/s (Dr.Jit FMA), "
+                 f"float64 GEMM {r.float64_gemm_flops / 1e9:.0f} GFLOP/s (numpy), "
+                 f"stream {r.bandwidth / 1e9:.0f} GB/s (Dr.Jit)")
+    if result.memory_check is not None:
+        mc = result.memory_check
+        if "peak_rss_bytes" in mc:
+            lines.append(f"memory: quadrature {mc['width']}x{mc['height']} L{mc['degree']} in a fresh process: "
+                         f"peak RSS {mc['peak_rss_bytes'] / 2**20:.0f} MiB (projection +{mc['projection_bytes'] / 2**20:.0f} MiB; "
+                         f"limit {mc['limit_bytes'] / 2**30:.0f} GiB) {'ok' if mc['ok'] else 'OVER'}")
+        else:
+            lines.append(f"memory check failed: {mc.get('error')}")
+    lines.append(f"peak RSS of this run: {result.peak_rss_bytes / 2**20:.0f} MiB; wall time {result.wall_s:.0f} s")
+    return "\n".join(lines)

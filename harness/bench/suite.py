@@ -1,0 +1,338 @@
+"""The benchmark cases, how they are timed, and the floor of each.
+
+Every case times *ours* and, side by side in the same run, its baselines
+(:mod:`harness.bench.baselines`). Each implementation is called once to warm
+up (kernel compilation, caches such as the quadrature's column weights; that
+first call is recorded as ``first_call_s``), then timed ``repeats`` times
+with the garbage collector off; the figure is the median. Slow baselines get
+fewer repeats, so that each implementation stays within its time budget.
+Dr.Jit work is timed to completion: every timed callable ends with
+``dr.eval()`` and ``dr.sync_thread()`` (the LLVM back-end runs kernels
+asynchronously; without the sync a kernel "takes" a tenth of a millisecond).
+
+The floor of a case is ``max(flops / float32_flops-or-float64_gemm_flops,
+bytes / bandwidth)`` with the machine's rates measured in the same run
+(:mod:`harness.bench.machine`); the flop and byte counts are stated per case
+in ``floor.formula``. They count the arithmetic the algorithm must do and the
+bytes it must move once, so ``measured / floor`` says how far an
+implementation is from what this machine could do with that algorithm.
+"""
+
+from __future__ import annotations
+
+import gc
+import resource
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import conventions as cv
+from .machine import Rates
+
+FULL_REPEATS = 9
+QUICK_REPEATS = 3
+FULL_BUDGET_S = 12.0  # per implementation and case, after the warm-up call
+QUICK_BUDGET_S = 2.0
+ENVMAP = "city"  # bundled 1024 x 512 HDRI with a small sun (peak ~3.4e4)
+
+
+@dataclass
+class Timing:
+    """Seconds of one implementation on one case."""
+
+    seconds: list[float]
+    first_call_s: float
+
+    @property
+    def median_s(self) -> float:
+        return float(np.median(self.seconds))
+
+    @property
+    def min_s(self) -> float:
+        return float(np.min(self.seconds))
+
+    def to_json(self) -> dict:
+        return {"median_s": self.median_s, "min_s": self.min_s, "repeats": len(self.seconds),
+                "seconds": list(self.seconds), "first_call_s": self.first_call_s}
+
+
+@dataclass(frozen=True)
+class Floor:
+    flops: float
+    bytes: float
+    flop_rate: str  # which measured rate the flops are divided by
+    formula: str
+
+    def seconds(self, rates: Rates) -> float:
+        return max(self.flops / getattr(rates, self.flop_rate), self.bytes / rates.bandwidth)
+
+    def bound(self, rates: Rates) -> str:
+        return "compute" if self.flops / getattr(rates, self.flop_rate) >= self.bytes / rates.bandwidth else "memory"
+
+    def to_json(self, rates: Rates) -> dict:
+        return {"flops": self.flops, "bytes": self.bytes, "flop_rate": self.flop_rate,
+                "seconds": self.seconds(rates), "bound": self.bound(rates), "formula": self.formula}
+
+
+@dataclass
+class CaseResult:
+    """One case: its implementations' timings, floor and target."""
+
+    id: str
+    kind: str
+    params: dict
+    timings: dict[str, Timing]
+    floor: Floor | None = None
+    target_s: float | None = None
+    notes: list[str] = field(default_factory=list)
+    peak_rss_after_bytes: int = 0
+
+    @property
+    def ours(self) -> Timing:
+        return self.timings["ours"]
+
+    def ratios(self) -> dict[str, float]:
+        """median(implementation) / median(ours): > 1 means ours is faster."""
+        base = self.ours.median_s
+        return {name: t.median_s / base for name, t in self.timings.items() if name != "ours"}
+
+    def to_json(self, rates: Rates) -> dict:
+        doc = {"id": self.id, "kind": self.kind, "params": self.params,
+               "implementations": {name: t.to_json() for name, t in self.timings.items()},
+               "ratios_to_ours": self.ratios()}
+        if self.floor is not None:
+            floor_s = self.floor.seconds(rates)
+            doc["floor"] = self.floor.to_json(rates)
+            doc["measured_over_floor"] = self.ours.median_s / floor_s
+        if self.target_s is not None:
+            doc["target_s"] = self.target_s
+            doc["target_met"] = self.ours.median_s <= self.target_s
+        doc["peak_rss_after_bytes"] = self.peak_rss_after_bytes
+        doc["notes"] = list(self.notes)
+        return doc
+
+
+def peak_rss_bytes() -> int:
+    """Peak resident set size of this process so far (Linux reports KiB)."""
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
+
+
+def time_callable(fn, *, repeats: int, budget_s: float) -> Timing:
+    gc.collect()
+    t0 = time.perf_counter()
+    fn()
+    first = time.perf_counter() - t0
+    n = max(1, min(repeats, int(budget_s / max(first, 1e-9))))
+    seconds = []
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for _ in range(n):
+            t0 = time.perf_counter()
+            fn()
+            seconds.append(time.perf_counter() - t0)
+    finally:
+        if enabled:
+            gc.enable()
+    return Timing(seconds, first)
+
+
+# ---------------------------------------------------------------------- inputs
+def _environment(height: int, width: int):
+    """The bundled HDRI at (height, width): as is, or repeated/strided to another size."""
+    from ..envmap import Environment, load_environment
+
+    env = load_environment(ENVMAP)
+    if (env.height, env.width) == (height, width):
+        return env
+    rows = np.linspace(0, env.height - 1, height).round().astype(int)
+    cols = (np.arange(width) * env.width) // width
+    return Environment(env.bitmap[rows][:, cols], env.to_world, f"{ENVMAP}@{width}x{height}", env.source)
+
+
+def _normals(n: int, seed: int = 1) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n, 3))
+    return np.ascontiguousarray(d / np.linalg.norm(d, axis=1, keepdims=True), dtype=np.float32)
+
+
+def _albedo(n: int, seed: int = 2) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(0.2, 0.9, (n, 3)).astype(np.float32)
+
+
+def _array3f(m, values: np.ndarray):
+    import drjit as dr
+
+    rows = np.ascontiguousarray(values.T)
+    out = m.Array3f(m.Float(rows[0].copy()), m.Float(rows[1].copy()), m.Float(rows[2].copy()))
+    dr.eval(out)
+    dr.sync_thread()
+    return out
+
+
+def _finish(value):
+    import drjit as dr
+
+    dr.eval(value)
+    dr.sync_thread()
+    return value
+
+
+# ----------------------------------------------------------------------- cases
+@dataclass(frozen=True)
+class Case:
+    id: str
+    kind: str
+    params: dict
+    target_s: float | None = None
+
+
+def default_cases(*, scale: float = 1.0) -> list[Case]:
+    """The bench's cases; ``scale`` < 1 shrinks every size (smoke tests only)."""
+
+    def px(n: int) -> int:
+        return max(4, int(round(n * scale)))
+
+    def count(n: int) -> int:
+        return max(256, int(round(n * scale)))
+
+    full = scale == 1.0
+    cases = []
+    H, W = px(512), px(1024)
+    for degree in (2, 4, 8, 16):
+        cases.append(Case(f"quadrature/{W}x{H}/L{degree}", "quadrature",
+                          {"height": H, "width": W, "degree": degree},
+                          0.010 if (degree == 8 and full) else None))
+    H4, W4 = px(2048), px(4096)
+    for degree in (16, 32):
+        cases.append(Case(f"quadrature/{W4}x{H4}/L{degree}", "quadrature",
+                          {"height": H4, "width": W4, "degree": degree, "baselines": False},
+                          1.0 if (degree == 32 and full) else None))
+    for n in (count(10**5), count(10**6)):
+        cases.append(Case(f"mc/{W}x{H}/L8/N{n}", "mc",
+                          {"height": H, "width": W, "degree": 8, "n_samples": n, "sampler": "uniform", "seed": 0}))
+    for (w, h) in ((px(512), px(512)), (px(1920), px(1080))):
+        for degree in (2, 4, 8):
+            cases.append(Case(f"shade/{w}x{h}/L{degree}", "shade", {"width": w, "height": h, "degree": degree},
+                              0.006 if (full and (w, h) == (1920, 1080) and degree == 4) else None))
+    b = px(128)
+    cases.append(Case(f"irradiance/{b}x{b}/L2-vs-bruteforce", "bruteforce",
+                      {"width": b, "height": b, "degree": 2, "envmap_height": H, "envmap_width": W}))
+    return cases
+
+
+def _quadrature_case(case: Case, sphericart: bool):
+    from ..projection.quadrature import project_latlong
+    from . import baselines
+
+    p = case.params
+    env = _environment(p["height"], p["width"])
+    L, H, W, C = p["degree"], p["height"], p["width"], 3
+    impl = {"ours": lambda: project_latlong(env.bitmap, L, env.to_world)}
+    if p.get("baselines", True):
+        impl["numpy"] = lambda: baselines.project_texels(env, L)
+        if sphericart:
+            basis = baselines.SphericartBasis(L)
+            impl["sphericart"] = lambda: baselines.project_texels(env, L, basis=lambda d, _L: basis(d))
+    floor = Floor(flops=2.0 * H * W * C * 2 * (L + 1) + 2.0 * H * C * (L + 1) * (L + 2),
+                  bytes=4.0 * H * W * C, flop_rate="float64_gemm_flops",
+                  formula="row DFT 2 H W C 2(L+1) + column sums 2 H C (L+1)(L+2) flops (float64); "
+                          "the float32 map read once")
+    notes = ["numpy/sphericart: the texel rule (basis at every texel, built every call); "
+             "ours: the exact integral of the bilinear map (float64)"]
+    return impl, floor, notes
+
+
+def _mc_case(case: Case, sphericart: bool):
+    from ..projection.montecarlo import project_mc
+    from . import baselines
+
+    p = case.params
+    env = _environment(p["height"], p["width"])
+    L, n, seed = p["degree"], p["n_samples"], p["seed"]
+    K = cv.n_coefficients(L)
+    impl = {"ours": lambda: project_mc(env, L, "uniform", [n], seed)}
+    impl["numpy"] = lambda: baselines.project_mc_uniform(env, L, n, seed)
+    if sphericart:
+        basis = baselines.SphericartBasis(L)
+        impl["sphericart"] = lambda: baselines.project_mc_uniform(env, L, n, seed, basis=lambda d, _L: basis(d))
+    floor = Floor(flops=n * (2.0 * 3 * K + 3.0 * K + 60.0), bytes=16.0 * n, flop_rate="float32_flops",
+                  formula="per sample: 2*3K accumulate + 3K basis + ~60 mapping/lookup flops; "
+                          "16 bytes of random numbers (numpy's RNG itself not counted)")
+    notes = ["same random numbers in all three (numpy PCG64, uniform)"]
+    return impl, floor, notes
+
+
+def _shade_case(case: Case, sphericart: bool):
+    from .. import backend
+    from ..projection.quadrature import project_latlong
+    from ..sh.evaluate import shade_lambertian, shade_lambertian_dr
+    from . import baselines
+
+    p = case.params
+    m = backend.array_types()
+    L, n = p["degree"], p["width"] * p["height"]
+    K = cv.n_coefficients(L)
+    env = _environment(512, 1024)
+    coefficients = project_latlong(env.bitmap, L, env.to_world)
+    normals, albedo = _normals(n), _albedo(n)
+    normals_dr, albedo_dr = _array3f(m, normals), _array3f(m, albedo)
+    impl = {
+        "ours": lambda: _finish(shade_lambertian_dr(normals_dr, coefficients, albedo_dr)),
+        "ours_numpy_io": lambda: shade_lambertian(normals, coefficients, albedo),
+        "numpy": lambda: baselines.shade(normals, coefficients, albedo),
+    }
+    if sphericart:
+        basis = baselines.SphericartBasis(L)
+        impl["sphericart"] = lambda: baselines.shade(normals, coefficients, albedo,
+                                                     basis=lambda d, _L, dtype: basis(d, dtype))
+    floor = Floor(flops=n * (2.0 * 3 * K + 3.0 * K + 9.0), bytes=4.0 * 9 * n, flop_rate="float32_flops",
+                  formula="per pixel: 2*3K dot products + 3K basis + 9 albedo flops; "
+                          "normals and albedo read, RGB written, float32")
+    notes = ["ours: normals and albedo already in Dr.Jit (a G-buffer), Array3f out; "
+             "ours_numpy_io: numpy (N,3) in and out; numpy/sphericart: float32 basis"]
+    return impl, floor, notes
+
+
+def _bruteforce_case(case: Case, sphericart: bool):
+    from ..projection.quadrature import project_latlong
+    from ..render.bruteforce import bruteforce_irradiance, texel_quadrature
+    from ..sh.evaluate import irradiance
+
+    p = case.params
+    L, n = p["degree"], p["width"] * p["height"]
+    K = cv.n_coefficients(L)
+    env = _environment(p["envmap_height"], p["envmap_width"])
+    coefficients = project_latlong(env.bitmap, L, env.to_world)
+    normals = _normals(n)
+    quadrature = texel_quadrature(env, subdivisions=0)
+    impl = {
+        "ours": lambda: irradiance(normals, coefficients),
+        "ours_with_projection": lambda: irradiance(normals, project_latlong(env.bitmap, L, env.to_world)),
+        "bruteforce": lambda: bruteforce_irradiance(quadrature, normals),
+    }
+    floor = Floor(flops=n * (2.0 * 3 * K + 3.0 * K), bytes=4.0 * 6 * n, flop_rate="float32_flops",
+                  formula="per pixel: 2*3K dot products + 3K basis flops; normals read, RGB written")
+    notes = [f"bruteforce: sum over all {quadrature.size} non-black texels per pixel "
+             "(harness.render.bruteforce, Dr.Jit); numpy normals in and out for both"]
+    return impl, floor, notes
+
+
+BUILDERS = {"quadrature": _quadrature_case, "mc": _mc_case, "shade": _shade_case, "bruteforce": _bruteforce_case}
+
+
+def run_case(case: Case, *, repeats: int, budget_s: float, sphericart: bool, baselines: bool = True,
+             progress=None) -> CaseResult:
+    """Build the case's inputs, time each implementation (ours first), drop the inputs."""
+    impl, floor, notes = BUILDERS[case.kind](case, sphericart)
+    if not baselines:
+        impl = {name: fn for name, fn in impl.items() if name.startswith("ours")}
+    timings = {}
+    for name, fn in impl.items():
+        if progress is not None:
+            progress(f"{case.id}: {name}")
+        timings[name] = time_callable(fn, repeats=repeats, budget_s=budget_s)
+    del impl
+    gc.collect()
+    return CaseResult(case.id, case.kind, dict(case.params), timings, floor, case.target_s, notes, peak_rss_bytes())

@@ -1,0 +1,59 @@
+"""``shbench bench``: time projection and shading against numpy and sphericart; write JSON, print a table."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+DEFAULT_OUTPUT = "reports/bench.json"
+
+
+def add_parser(sub):
+    p = sub.add_parser(
+        "bench", help="time projection and shading side by side with numpy / sphericart baselines",
+        description="Time exact quadrature, Monte Carlo projection, SH shading and brute-force irradiance "
+                    "in one run (warm-up, median of repeats), beside plain numpy and sphericart + numpy "
+                    "baselines; write every repeat, the machine, thread counts, versions, measured rates "
+                    "and each case's floor to JSON, and print a table of times and ratios.")
+    p.add_argument("-o", "--output", default=DEFAULT_OUTPUT,
+                   help=f"results JSON to write (default: {DEFAULT_OUTPUT})")
+    p.add_argument("--quick", action="store_true",
+                   help="fewer repeats and a smaller time budget per implementation (same cases)")
+    p.add_argument("--repeats", type=int, default=None, help="timed repeats per implementation (default 9; 3 with --quick)")
+    p.add_argument("--variant", default="auto", choices=("auto", "llvm_ad_rgb", "cuda_ad_rgb"),
+                   help="Dr.Jit back-end (default: auto = CUDA if there is a GPU, else LLVM)")
+    p.add_argument("--threads", type=int, default=None, help="threads for Dr.Jit and BLAS/OpenMP (default: all)")
+    p.add_argument("--no-baselines", dest="baselines", action="store_false",
+                   help="time only ours (skip numpy, sphericart and the brute force)")
+    p.add_argument("--no-memory-check", dest="memory_check", action="store_false",
+                   help="skip the 4096x2048 degree-16 peak-memory check in a fresh process")
+    p.add_argument("--only", metavar="TEXT", default=None, help="run only cases whose id contains TEXT")
+    # --scale shrinks every size: for smoke tests only, so not advertised
+    p.add_argument("--scale", type=float, default=1.0, help=argparse.SUPPRESS)
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    from ..bench import format_table, run_benchmark
+    from ..errors import InputValueError
+    from ..io_utils import write_json_atomic
+
+    if args.repeats is not None and args.repeats < 1:
+        raise InputValueError(f"--repeats must be >= 1, got {args.repeats}")
+    if args.threads is not None and args.threads < 1:
+        raise InputValueError(f"--threads must be >= 1, got {args.threads}")
+    if not args.scale > 0:
+        raise InputValueError(f"--scale must be > 0, got {args.scale}")
+
+    def progress(line):
+        print(f"  {line}", file=sys.stderr, flush=True)
+
+    result = run_benchmark(quick=args.quick, repeats=args.repeats, variant=args.variant, threads=args.threads,
+                           baselines=args.baselines, memory_check=args.memory_check, scale=args.scale,
+                           only=args.only, progress=None if args.quiet else progress)
+    write_json_atomic(args.output, result.to_json())
+    print(format_table(result))
+    print(f"\nresults: {args.output}")
+    return 0

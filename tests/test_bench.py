@@ -1,0 +1,88 @@
+"""``shbench bench``: a shrunken --quick run end to end, checking the results file's schema.
+
+Timings are not checked (DESIGN.md section 6: speed belongs in the bench, never in a
+timed test); only that every figure the issue asks for is there and well formed.
+"""
+
+import json
+
+import pytest
+
+from harness.bench import SCHEMA, SCHEMA_VERSION, check_results_document, default_cases
+from harness.cli import main
+from harness.errors import UserError
+
+SCALE = 1 / 16  # every size shrunk 16x: 64 x 32 maps, 120 x 68 images, 6250+ samples
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    path = tmp_path_factory.mktemp("bench") / "bench.json"
+    code = main(["bench", "--quick", "--repeats", "2", "--scale", str(SCALE), "--quiet", "-o", str(path)])
+    assert code == 0
+    return json.loads(path.read_text())
+
+
+def test_results_file_has_schema_machine_and_versions(results):
+    assert check_results_document(results) is results
+    assert results["schema"] == SCHEMA and results["schema_version"] == SCHEMA_VERSION
+    assert results["machine"]["drjit_threads"] >= 1 and results["machine"]["logical_cpus"] >= 1
+    assert "native_threads" in results["machine"]
+    for package in ("numpy", "drjit", "mitsuba", "shbench", "python", "libllvm"):
+        assert package in results["versions"]
+    rates = results["rates"]
+    assert all(rates[k] > 0 for k in ("float32_flops", "float64_gemm_flops", "bandwidth"))
+    assert results["settings"]["quick"] is True and results["settings"]["repeats"] == 2
+    assert results["peak_rss_bytes"] > 0 and results["wall_s"] > 0
+
+
+def test_every_case_of_the_issue_is_timed_with_its_baselines(results):
+    ids = [c["id"] for c in results["cases"]]
+    assert ids == [c.id for c in default_cases(scale=SCALE)]
+    kinds = {c["kind"] for c in results["cases"]}
+    assert kinds == {"quadrature", "mc", "shade", "bruteforce"}
+    for case in results["cases"]:
+        impl = case["implementations"]
+        assert "ours" in impl
+        expected = {"quadrature": {"numpy"} if case["params"].get("baselines", True) else set(),
+                    "mc": {"numpy"}, "shade": {"numpy", "ours_numpy_io"},
+                    "bruteforce": {"bruteforce", "ours_with_projection"}}[case["kind"]]
+        assert expected <= set(impl)
+        for name, timing in impl.items():
+            assert 1 <= timing["repeats"] == len(timing["seconds"]) <= 2
+            assert all(s > 0 for s in timing["seconds"]) and timing["first_call_s"] > 0
+            assert min(timing["seconds"]) == timing["min_s"] <= timing["median_s"]
+        assert set(case["ratios_to_ours"]) == set(impl) - {"ours"}
+        floor = case["floor"]
+        assert floor["seconds"] > 0 and floor["bound"] in ("compute", "memory") and floor["formula"]
+        assert case["measured_over_floor"] > 0
+
+
+def test_memory_check_ran_in_a_fresh_process(results):
+    memory = results["memory_check"]
+    assert memory["ok"] is True, memory
+    assert memory["degree"] == 16 and memory["peak_rss_bytes"] >= memory["peak_rss_before_projection_bytes"] > 0
+
+
+def test_targets_are_listed_and_scaled_runs_carry_none_of_the_timing_targets(results):
+    kinds = [t.get("target") for t in results["targets"]]
+    assert ">= 10x faster than numpy" in kinds  # ratios are reported at any scale
+    assert not any(c.get("target_s") for c in results["cases"])  # absolute targets only at full size
+
+
+def test_full_size_cases_carry_the_issue_targets():
+    targets = {c.id: c.target_s for c in default_cases() if c.target_s is not None}
+    assert targets == {"quadrature/1024x512/L8": 0.010, "quadrature/4096x2048/L32": 1.0,
+                       "shade/1920x1080/L4": 0.006}
+
+
+def test_results_reader_refuses_other_files_and_versions():
+    with pytest.raises(UserError, match="not a shbench bench results file"):
+        check_results_document({"schema": "something-else"})
+    with pytest.raises(UserError, match="schema_version 99 is not supported"):
+        check_results_document({"schema": SCHEMA, "schema_version": 99})
+
+
+def test_bad_arguments_are_user_errors(tmp_path, capsys):
+    assert main(["bench", "--repeats", "0", "-o", str(tmp_path / "x.json")]) == 2
+    assert "--repeats must be >= 1" in capsys.readouterr().err
