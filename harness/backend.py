@@ -8,6 +8,7 @@ is checked here before any kernel is built.
 from __future__ import annotations
 
 import functools
+import os
 
 from .errors import UserError
 
@@ -60,10 +61,30 @@ def resolve_variant(variant: str = DEFAULT_VARIANT) -> str:
     return variant
 
 
+THREADS_ENV = "SHBENCH_THREADS"
+
+
+def _apply_thread_count() -> None:
+    """``$SHBENCH_THREADS`` sets Dr.Jit's (and so Mitsuba's) CPU thread pool size."""
+    value = os.environ.get(THREADS_ENV)
+    if not value:
+        return
+    try:
+        count = int(value)
+        if count < 1:
+            raise ValueError
+    except ValueError:
+        raise UserError(f"{THREADS_ENV} must be a positive integer, got {value!r}") from None
+    import drjit as dr
+
+    dr.set_thread_count(count)
+
+
 @functools.lru_cache(maxsize=None)
 def _activate(variant: str) -> str:
     if variant.startswith("llvm"):
         check_llvm()
+    _apply_thread_count()
     import mitsuba as mi
 
     mi.set_variant(variant)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from ..envmap.cubemap import CubeMap, face_directions, texel_solid_angles
@@ -52,6 +54,7 @@ def project(env: Environment, degree: int, *, method: str = "quadrature", sample
     SHCoefficients with values ((degree+1)^2, 3).
     """
     degree = validate_degree(degree)
+    warn_if_aliased(env, degree)
     if method == "quadrature":
         return SHCoefficients(project_latlong(env.bitmap, degree, env.to_world), "quadrature")
     if method == "mc":
@@ -63,9 +66,22 @@ def project(env: Environment, degree: int, *, method: str = "quadrature", sample
     raise InputValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
 
 
+def band_limit(env: Environment) -> int:
+    """Highest degree the lat-long grid resolves: min(H - 1, W / 2) (Nyquist in theta and phi)."""
+    return min(env.height - 1, env.width // 2)
+
+
+def warn_if_aliased(env: Environment, degree: int) -> None:
+    limit = band_limit(env)
+    if degree > limit:
+        warnings.warn(f"degree {degree} exceeds the {env.width}x{env.height} map's band limit ({limit}): "
+                      "coefficients above it only describe the interpolation (aliasing)", stacklevel=3)
+
+
 def project_mc_nested(env: Environment, degree: int, *, sampler: str, n_samples, seed: int = 0) -> dict[int, SHCoefficients]:
     """MC coefficients for every N in ``n_samples`` from one pass (nested samples)."""
     degree = validate_degree(degree)
+    warn_if_aliased(env, degree)
     counts = validate_samples(n_samples)
     if sampler not in SAMPLERS:
         raise InputValueError(f"unknown sampler {sampler!r}; choose one of {', '.join(SAMPLERS)}")

@@ -16,6 +16,7 @@ poles on +-Y: ``u = phi / 2 pi``, ``v = theta / pi`` with
 from __future__ import annotations
 
 import hashlib
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -250,11 +251,27 @@ def load_mesh_file(path, *, normalize: bool = True) -> TriangleMesh:
     if not path.is_file():
         raise UserError(f"mesh file {path} does not exist; give a path relative to the scene file")
     try:
-        mesh = trimesh.load(str(path), force="mesh", process=True)
+        mesh = trimesh.load(str(path), force="mesh", process=False)
     except Exception as error:  # trimesh raises many kinds on bad files
         raise UserError(f"cannot load mesh {path} with trimesh: {error}") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise UserError(f"mesh file {path} contains no triangles")
+    raw = np.asarray(mesh.vertices, dtype=np.float64)
+    if not np.all(np.isfinite(raw)):
+        bad = int((~np.isfinite(raw)).any(axis=1).sum())
+        raise UserError(f"mesh file {path} has {bad} vertices with NaN or infinite coordinates; fix the file")
+    mesh.merge_vertices()
+    area = mesh.area_faces
+    degenerate = ~(area > 1e-12 * max(float(area.max()), 1e-300))
+    if degenerate.all():
+        raise UserError(f"mesh file {path} has only degenerate (zero-area) triangles")
+    if degenerate.any():
+        warnings.warn(f"mesh {path}: dropped {int(degenerate.sum())} degenerate (zero-area) triangles", stacklevel=2)
+        mesh.update_faces(~degenerate)
+        mesh.remove_unreferenced_vertices()
+    if not mesh.is_winding_consistent or not mesh.is_watertight:
+        warnings.warn(f"mesh {path} is not a closed, consistently wound (manifold) surface; "
+                      "it renders, but back faces are black (one-sided diffuse)", stacklevel=2)
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     if normalize:
         lo, hi = vertices.min(0), vertices.max(0)

@@ -1,0 +1,309 @@
+"""Bad input, faults and reproducibility: clear one-line errors, nothing computed is lost."""
+
+import errno
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import OpenEXR
+import pytest
+
+from harness.cli import main
+from harness.errors import UserError
+
+SHBENCH = [sys.executable, "-m", "harness.cli"]
+TINY_SWEEP = """
+name = "robust"
+envmaps = ["studio", "sunset"]
+scenes = ["sphere"]
+degrees = [0, 1, 2]
+seeds = 2
+[mc]
+samplers = ["uniform", "sobol"]
+samples = [100, 1000]
+[ground_truth]
+spp = 16
+resolution = 16
+[report]
+image_degrees = [2]
+"""
+
+
+def one_line_error(capsys, argv, message, code=2):
+    assert main(argv) == code
+    err = capsys.readouterr().err
+    assert message in err, err
+    assert "Traceback" not in err and err.strip().count("\n") == 0, err
+    return err
+
+
+def write_exr(path, rgb):
+    OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+                 {"RGB": np.ascontiguousarray(rgb, dtype=np.float32)}).write(str(path))
+    return path
+
+
+def run_cli(args, env=None, **kwargs):
+    full_env = dict(os.environ, **(env or {}))
+    return subprocess.run(SHBENCH + args, capture_output=True, text=True, env=full_env, timeout=600, **kwargs)
+
+
+# ------------------------------------------------------------------ envmaps
+@pytest.mark.parametrize("make,message", [
+    (lambda p: None, "does not exist"),
+    (lambda p: p.write_bytes(b"not an image at all"), "cannot read EXR"),
+    (lambda p: write_exr(p, np.ones((8, 8, 3))), "must be 2:1"),
+    (lambda p: write_exr(p, np.full((4, 8, 3), np.nan)), "32 invalid texels (32 NaN"),
+])
+def test_envmap_errors_through_the_cli(tmp_path, capsys, make, message):
+    path = tmp_path / "map.exr"
+    make(path)
+    one_line_error(capsys, ["project", str(path), "--degree", "2"], message)
+
+
+def test_zero_size_image(tmp_path, capsys):
+    from PIL import Image
+
+    path = tmp_path / "empty.png"
+    Image.new("RGB", (1, 1)).save(path)
+    data = bytearray(path.read_bytes())
+    data[16:24] = b"\x00" * 8  # width = height = 0 in the IHDR chunk
+    path.write_bytes(bytes(data))
+    one_line_error(capsys, ["project", str(path), "--degree", "1"], "cannot read image")
+
+
+def test_cross_cubemap_wrong_aspect(tmp_path, capsys):
+    path = write_exr(tmp_path / "cross.exr", np.ones((10, 10, 3)))
+    one_line_error(capsys, ["project", f"cube:{path}", "--degree", "1"], "cross cubemap must be 4:3")
+
+
+def test_sanitize_clamps_and_reports(tmp_path, capsys):
+    rgb = np.ones((8, 16, 3))
+    rgb[1, 2] = -5
+    rgb[3, 4, 0] = np.inf
+    path = write_exr(tmp_path / "bad.exr", rgb)
+    with pytest.warns(UserWarning, match="2 NaN/infinite/negative texels set to 0"):
+        assert main(["project", str(path), "--degree", "1", "--sanitize"]) == 0
+    # and the CLI prints warnings as one line
+    result = run_cli(["project", str(path), "--degree", "1", "--sanitize"])
+    assert result.returncode == 0
+    assert result.stderr.strip().startswith("shbench: warning: envmap") and result.stderr.count("\n") == 1
+
+
+def test_a_sun_at_1e6_works(tmp_path, capsys, variant):
+    rgb = np.full((32, 64, 3), 0.5)
+    rgb[5, 7] = 1e6
+    path = write_exr(tmp_path / "sun.exr", rgb)
+    assert main(["project", str(path), "--degree", "4", "--method", "mc", "--sampler", "importance",
+                 "--samples", "1000"]) == 0
+    assert "coefficients" in capsys.readouterr().out
+
+
+def test_envmap_loader_fuzz(tmp_path):
+    """Random bytes and random small images: a clean UserError or a valid Environment, nothing else."""
+    from harness.envmap import Environment, load_environment
+
+    rng = np.random.default_rng(2024)
+    valid = 0
+    for k in range(60):
+        suffix = [".exr", ".png", ".jpg", ".hdr", ""][k % 5]
+        path = tmp_path / f"fuzz{k}{suffix}"
+        kind = k % 3
+        if kind == 0:
+            path.write_bytes(rng.bytes(int(rng.integers(0, 4096))))
+        elif kind == 1:
+            h = int(rng.integers(1, 9))
+            w = int(rng.choice([2 * h, h, 2 * h + 1]))
+            values = rng.normal(1, 2, (h, w, 3)) if k % 2 else rng.uniform(0, 3, (h, w, 3))
+            write_exr(path.with_suffix(".exr"), values)
+            path = path.with_suffix(".exr")
+        else:
+            good = tmp_path / "good.exr"
+            write_exr(good, rng.uniform(0, 1, (4, 8, 3)))
+            data = bytearray(good.read_bytes())
+            for _ in range(int(rng.integers(1, 20))):
+                data[int(rng.integers(0, len(data)))] = int(rng.integers(0, 256))
+            path.write_bytes(bytes(data[: int(rng.integers(1, len(data) + 1))]))
+        try:
+            env = load_environment(path)
+        except UserError as error:
+            assert str(error) and "\n" not in str(error)
+        else:
+            assert isinstance(env, Environment) and np.isfinite(env.bitmap).all() and (env.bitmap >= 0).all()
+            valid += 1
+    assert valid >= 1
+
+
+# --------------------------------------------------------------------- meshes
+def scene_with_mesh(tmp_path, mesh_text: str) -> Path:
+    (tmp_path / "m.obj").write_text(mesh_text)
+    scene = tmp_path / "s.toml"
+    scene.write_text('name = "s"\n[mesh]\ntype = "file"\npath = "m.obj"\n[camera]\nresolution = [16, 16]\n')
+    return scene
+
+
+TETRA = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
+
+
+@pytest.mark.parametrize("text,message", [
+    ("# nothing here\n", "contains no triangles"),
+    ("v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n", "NaN or infinite"),
+    ("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n", "only degenerate"),
+])
+def test_bad_meshes(tmp_path, capsys, text, message):
+    scene = scene_with_mesh(tmp_path, text)
+    one_line_error(capsys, ["render", "--scene", str(scene), "--envmap", "studio", "--degree", "1", "--spp", "2",
+                            "-o", str(tmp_path / "out")], message)
+
+
+def test_missing_mesh_file(tmp_path, capsys):
+    scene = tmp_path / "s.toml"
+    scene.write_text('name = "s"\n[mesh]\ntype = "file"\npath = "gone.obj"\n')
+    one_line_error(capsys, ["render", "--scene", str(scene), "--envmap", "studio", "--degree", "1"],
+                   "path must be an existing file")
+
+
+def test_degenerate_triangles_dropped_non_manifold_warned_normals_computed(tmp_path):
+    from harness.scene.meshes import load_mesh_file
+
+    path = tmp_path / "m.obj"
+    path.write_text(TETRA + "v 5 5 5\nf 1 1 2\nf 1 2 5\n")  # one zero-area face, one dangling face
+    with pytest.warns(UserWarning) as record:
+        mesh = load_mesh_file(path)
+    messages = " ".join(str(w.message) for w in record)
+    assert "dropped 1 degenerate" in messages and "not a closed" in messages
+    assert mesh.faces.shape[0] == 5
+    np.testing.assert_allclose(np.linalg.norm(mesh.normals, axis=1), 1.0, atol=1e-6)
+
+
+# ----------------------------------------------------------------- parameters
+@pytest.mark.parametrize("argv,message", [
+    (["project", "city", "--degree", "-1"], "degree must be in [0, 128]"),
+    (["project", "city", "--degree", "5000"], "degree must be in [0, 128]"),
+    (["project", "city", "--degree", "2", "--method", "mc", "--samples", "-5"], "samples must be integers"),
+    (["render", "--scene", "sphere", "--envmap", "studio", "--degree", "1", "--spp", "0"], "spp must be"),
+    (["render", "--scene", "sphere", "--envmap", "studio", "--degree", "1", "--resolution", "0"], "resolution"),
+    (["render", "--scene", "nosuch", "--envmap", "studio", "--degree", "1"], "sphere"),
+    (["render", "--scene", "sphere", "--envmap", "nosuch", "--degree", "1"], "city, courtyard"),
+])
+def test_parameter_errors(capsys, argv, message):
+    one_line_error(capsys, argv, message)
+
+
+def test_unknown_choice_lists_valid_ones(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["project", "city", "--degree", "1", "--sampler", "bogus"])
+    assert exit_info.value.code == 2
+    assert "choose from 'uniform', 'stratified', 'sobol', 'importance'" in capsys.readouterr().err
+
+
+def test_degree_beyond_band_limit_warns(tmp_path, capsys):
+    path = write_exr(tmp_path / "small.exr", np.ones((8, 16, 3)))
+    with pytest.warns(UserWarning, match=r"exceeds the 16x8 map's band limit \(7\)"):
+        assert main(["project", str(path), "--degree", "9"]) == 0
+
+
+def test_threads_env_must_be_positive():
+    result = run_cli(["project", "studio", "--degree", "1", "--method", "mc", "--samples", "10"],
+                     env={"SHBENCH_THREADS": "zero"})
+    assert result.returncode == 2 and "SHBENCH_THREADS must be a positive integer" in result.stderr
+
+
+# ---------------------------------------------------------------- environment
+def test_output_folder_not_writable(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("I am a file, not a folder")
+    one_line_error(capsys, ["project", "studio", "--degree", "1", "-o", str(blocker / "c.json")], "cannot write")
+
+
+def test_no_write_permission(tmp_path, capsys, monkeypatch):
+    import harness.io_utils as io_utils
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(errno.EACCES, "Permission denied")
+
+    monkeypatch.setattr(io_utils.tempfile, "mkstemp", refuse)
+    one_line_error(capsys, ["project", "studio", "--degree", "1", "-o", str(tmp_path / "c.json")],
+                   "no permission to write in")
+
+
+def test_disk_full_keeps_the_previous_result(tmp_path, capsys, monkeypatch):
+    import harness.io_utils as io_utils
+
+    out = tmp_path / "c.json"
+    assert main(["project", "studio", "--degree", "1", "-o", str(out)]) == 0
+    before = out.read_bytes()
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(io_utils.os, "fsync", full)
+    one_line_error(capsys, ["project", "studio", "--degree", "2", "-o", str(out)], "No space left on device")
+    assert out.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["c.json"]  # no temporary file left behind
+
+
+@pytest.mark.slow
+def test_ctrl_c_keeps_partial_results_and_resume_finishes(tmp_path):
+    config = tmp_path / "tiny.toml"
+    config.write_text(TINY_SWEEP)
+    cache = {"SHBENCH_CACHE_DIR": str(tmp_path / "cache")}
+    reference = run_cli(["sweep", str(config), "-o", str(tmp_path / "ref"), "--quiet"], env=cache)
+    assert reference.returncode == 0, reference.stderr
+    out = tmp_path / "out"
+    process = subprocess.Popen(SHBENCH + ["sweep", str(config), "-o", str(out), "--quiet"],
+                               env=dict(os.environ, **cache), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list((out / "points").glob("*.json"))) < 2:
+        time.sleep(0.05)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=300)
+    finished = len(list((out / "points").glob("*.json")))
+    if process.returncode == 0:  # it raced to the end before the signal: nothing to resume
+        assert finished == 10
+    else:
+        assert process.returncode == 130 and "interrupted; finished results are kept" in err
+        assert "Traceback" not in err
+        assert 2 <= finished < 10
+    resumed = run_cli(["sweep", str(config), "-o", str(out), "--resume", "--quiet"], env=cache)
+    assert resumed.returncode == 0, resumed.stderr
+    assert (out / "results.csv").read_bytes() == (tmp_path / "ref" / "results.csv").read_bytes()
+
+
+def test_two_renders_writing_one_cache_at_once(tmp_path):
+    from harness.render.groundtruth import GroundTruthCache
+
+    cache = tmp_path / "cache"
+    args = ["render", "--scene", "sphere", "--envmap", "studio", "--degree", "1", "--spp", "64", "--resolution", "24",
+            "--cache-dir", str(cache)]
+    procs = [subprocess.Popen(SHBENCH + args + ["-o", str(tmp_path / f"o{i}")], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for i in range(2)]
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    entries = list(cache.rglob("*"))
+    files = [p for p in entries if p.is_file()]
+    assert len(files) == 1 and files[0].suffix == ".npz"  # one entry, no temporary leftovers
+    assert GroundTruthCache(cache).load(files[0].stem) is not None  # and it is intact
+    a = (tmp_path / "o0" / "metrics.json").read_text()
+    b = (tmp_path / "o1" / "metrics.json").read_text()
+    assert '"rel_rmse"' in a and '"rel_rmse"' in b
+
+
+# ------------------------------------------------------------ reproducibility
+@pytest.mark.slow
+def test_results_are_bitwise_identical_across_runs_and_thread_counts(tmp_path):
+    config = tmp_path / "tiny.toml"
+    config.write_text(TINY_SWEEP)
+    tables = []
+    for threads in ("1", "2", "2"):
+        env = {"SHBENCH_CACHE_DIR": str(tmp_path / f"cache{len(tables)}"), "SHBENCH_THREADS": threads}
+        out = tmp_path / f"run{len(tables)}"
+        result = run_cli(["sweep", str(config), "-o", str(out), "--quiet"], env=env)
+        assert result.returncode == 0, result.stderr
+        tables.append((out / "results.csv").read_bytes())
+    assert tables[0] == tables[1] == tables[2]
