@@ -75,13 +75,15 @@ def run_benchmark(*, quick: bool = False, repeats: int | None = None, variant: s
         info = machine_info()
         if progress is not None:
             progress("measuring machine rates")
-        rates = measure_rates()
+        rates_before = measure_rates()
         results = []
         for case in cases:
-            if not baselines and case.kind == "bruteforce":
-                continue
             results.append(run_case(case, repeats=n_repeats, budget_s=budget, sphericart=use_sphericart,
                                     baselines=baselines, progress=progress))
+        if progress is not None:
+            progress("measuring machine rates again")
+        # on a shared machine a rate measured once may have been disturbed: keep the better
+        rates = rates_before.best(measure_rates())
     memory = None
     if memory_check:
         from .memory import projection_memory

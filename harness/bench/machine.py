@@ -5,7 +5,7 @@ cases use, in the same run (so they see the same contention on a shared
 machine):
 
 * ``float32_flops`` - a Dr.Jit kernel of 16 independent FMA chains per lane
-  (no memory traffic), flops = 2 per FMA;
+  in a loop (no memory traffic), flops = 2 per FMA;
 * ``float64_gemm_flops`` - numpy (BLAS) float64 matrix product, the engine
   of the exact quadrature;
 * ``bandwidth`` - a Dr.Jit kernel that reads one float32 array and writes
@@ -25,9 +25,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 BANDWIDTH_BYTES = 1920 * 1080 * 3 * 4  # one 1080p RGB float32 image
-PEAK_LANES = 1 << 18
+PEAK_LANES = 1 << 16
 PEAK_CHAINS = 16
-PEAK_DEPTH = 128
+PEAK_INNER = 8
+PEAK_ITERATIONS = 128
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,12 @@ class Rates:
 
     def to_json(self) -> dict:
         return asdict(self)
+
+    def best(self, other: "Rates") -> "Rates":
+        """Each rate's better value: rates measured before and after the cases."""
+        return Rates(max(self.float32_flops, other.float32_flops),
+                     max(self.float64_gemm_flops, other.float64_gemm_flops),
+                     max(self.bandwidth, other.bandwidth))
 
 
 def _seconds(fn) -> float:
@@ -66,16 +73,29 @@ def measure_rates(repeats: int = 5) -> Rates:
     dr.eval(x, a, b)
 
     def fma_kernel():
-        chains = [x + float(i) for i in range(PEAK_CHAINS)]
-        for _ in range(PEAK_DEPTH):
-            chains = [dr.fma(c, a, b) for c in chains]
+        # A symbolic loop whose body holds PEAK_CHAINS independent FMA chains of
+        # PEAK_INNER steps: the body's instructions interleave, so the core sees
+        # independent work (one long straight-line chain per accumulator would
+        # measure FMA latency, about 3x below throughput).
+        start = [x + float(i) for i in range(PEAK_CHAINS)]
+
+        def cond(i, chains):
+            return i < PEAK_ITERATIONS
+
+        def body(i, chains):
+            chains = list(chains)
+            for _ in range(PEAK_INNER):
+                chains = [dr.fma(c, a, b) for c in chains]
+            return i + 1, chains
+
+        _, chains = dr.while_loop((dr.zeros(m.UInt32, PEAK_LANES), start), cond, body)
         total = chains[0]
         for c in chains[1:]:
             total = total + c
         dr.eval(total)
         dr.sync_thread()
 
-    # the kernel time alone (tracing 2000 operations is not the machine's rate)
+    # the kernel time alone (tracing is not the machine's rate)
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     try:
         fma_kernel()
@@ -86,7 +106,7 @@ def measure_rates(repeats: int = 5) -> Rates:
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, False)
     fma_seconds = min(k["execution_time"] for k in history) * 1e-3
-    flops = 2.0 * PEAK_LANES * PEAK_CHAINS * PEAK_DEPTH / fma_seconds
+    flops = 2.0 * PEAK_LANES * PEAK_CHAINS * PEAK_INNER * PEAK_ITERATIONS / fma_seconds
 
     n = 1024
     rng = np.random.default_rng(0)

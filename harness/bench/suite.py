@@ -5,8 +5,9 @@ Every case times *ours* and, side by side in the same run, its baselines
 up (kernel compilation, caches such as the quadrature's column weights; that
 first call is recorded as ``first_call_s``), then timed ``repeats`` times
 with the garbage collector off; the figure is the median. Slow baselines get
-fewer repeats, so that each implementation stays within its time budget.
-Dr.Jit work is timed to completion: every timed callable ends with
+fewer repeats, so that each implementation stays within its time budget; one
+whose warm-up call alone exceeds the budget (the brute force) is timed by
+that call. Dr.Jit work is timed to completion: every timed callable ends with
 ``dr.eval()`` and ``dr.sync_thread()`` (the LLVM back-end runs kernels
 asynchronously; without the sync a kernel "takes" a tenth of a millisecond).
 
@@ -39,10 +40,15 @@ ENVMAP = "city"  # bundled 1024 x 512 HDRI with a small sun (peak ~3.4e4)
 
 @dataclass
 class Timing:
-    """Seconds of one implementation on one case."""
+    """Seconds of one implementation on one case.
+
+    ``first_call_only``: the warm-up call alone took longer than the budget, so
+    it is the one figure (it includes any kernel compilation: an upper bound).
+    """
 
     seconds: list[float]
     first_call_s: float
+    first_call_only: bool = False
 
     @property
     def median_s(self) -> float:
@@ -54,7 +60,8 @@ class Timing:
 
     def to_json(self) -> dict:
         return {"median_s": self.median_s, "min_s": self.min_s, "repeats": len(self.seconds),
-                "seconds": list(self.seconds), "first_call_s": self.first_call_s}
+                "seconds": list(self.seconds), "first_call_s": self.first_call_s,
+                "first_call_only": self.first_call_only}
 
 
 @dataclass(frozen=True)
@@ -123,6 +130,8 @@ def time_callable(fn, *, repeats: int, budget_s: float) -> Timing:
     t0 = time.perf_counter()
     fn()
     first = time.perf_counter() - t0
+    if first >= budget_s:
+        return Timing([first], first, first_call_only=True)
     n = max(1, min(repeats, int(budget_s / max(first, 1e-9))))
     seconds = []
     enabled = gc.isenabled()

@@ -17,7 +17,7 @@ The integral  int L(w) Y_lm(R w_local) dw  separates in the map's own frame:
   environment's ``to_world``).
 
 How it is computed, and why (measured on a 2-core AVX-512 machine, 1024 x 512
-map at degree 8: 2-3 ms against 26 ms for a full-map FFT):
+map at degree 8: 3-5 ms against 26 ms for a full-map FFT):
 
 * The row transform is a direct DFT against a (W, 2 (L + 1)) table of
   ``h sinc^2 cos(m phi_i)`` / ``... sin`` (cached per (W, L)) as one float64
@@ -48,10 +48,12 @@ from ..sh.rotation import apply_band_matrices, band_matrices
 # usual spherical angles about +Z: P d = (-d_z, d_x, d_y).  det(P) = -1.
 ENVMAP_TO_POLAR = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
-# Values (texels x channels) per chunk of the row transform: 64 Ki float64 (512 KB) stay in
-# the L2 cache between the transposing copy and the product (measured fastest
-# among 16 Ki ... 1 Mi on a 1024 x 512 map).
-CHUNK_ELEMENTS = 1 << 16
+# Values (texels x channels) per chunk of the row transform: 1 Mi float64
+# (8 MB). Few, large products matter more than cache residency: with several
+# BLAS threads on a busy machine every product pays a thread hand-off
+# (measured on 2 cores under load: 4096 x 2048 at degree 32 took 4.4 s in
+# 64 Ki chunks, 0.36 s in 1 Mi chunks).
+CHUNK_ELEMENTS = 1 << 20
 # Legendre-table entries per chunk when building the column weights (8 MB).
 TABLE_ELEMENTS = 1 << 20
 
