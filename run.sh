@@ -40,8 +40,11 @@ setup_python() {
     fi
     local stamp="$VENV/.shbench-installed"
     if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
-        "$VENV/bin/python" -m pip install -q --upgrade pip
-        "$VENV/bin/python" -m pip install -q -e ".[test,bench]"
+        echo "run.sh: installing shbench and its dependencies into $VENV (log: $VENV/pip.log)" >&2
+        { "$VENV/bin/python" -m pip install -q --upgrade pip &&
+          "$VENV/bin/python" -m pip install -q -e ".[test,bench]"; } > "$VENV/pip.log" 2>&1 || {
+            tail -n 30 "$VENV/pip.log" >&2
+            echo "run.sh: error: pip install failed (full log: $VENV/pip.log)" >&2; exit 1; }
         touch "$stamp"
     fi
 }
