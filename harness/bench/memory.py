@@ -3,8 +3,10 @@
 The requirement (issue 6): projecting a 4096 x 2048 map at degree 16 must not
 need more than 2 GB. A fresh interpreter is the honest place to measure it:
 the bench's own process has already touched more memory (peak RSS never goes
-down). The child builds the map in float32 (100 MB, as an Environment holds
-it), records its RSS, projects, and reports both peaks.
+down, and Linux even carries it into a child across ``exec``, hence
+``VmHWM``). The child builds the map in float32 (100 MB, as an Environment
+holds it), records its peak RSS, projects (tracing numpy's allocations), and
+reports both.
 """
 
 from __future__ import annotations
@@ -16,22 +18,40 @@ import sys
 LIMIT_BYTES = 2 * 1024**3
 
 
-def _child(height: int, width: int, degree: int) -> dict:
+def _high_water_rss() -> int:
+    """Peak RSS of this process's memory image [bytes].
+
+    ``VmHWM`` from /proc: ``ru_maxrss`` is no good in a child, as Linux carries
+    the parent's peak (the forked image) across ``exec`` into it.
+    """
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
     import resource
+
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
+
+
+def _child(height: int, width: int, degree: int) -> dict:
+    import tracemalloc
 
     import numpy as np
 
     from ..projection.quadrature import project_latlong
 
-    def peak() -> int:
-        return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
-
     rng = np.random.default_rng(0)
     bitmap = rng.random((height, width, 3), dtype=np.float32)
-    before = peak()
+    before = _high_water_rss()
+    tracemalloc.start()  # numpy reports its buffers to tracemalloc
     project_latlong(bitmap, degree)
-    return {"peak_rss_bytes": peak(), "peak_rss_before_projection_bytes": before,
-            "map_bytes": int(bitmap.nbytes)}
+    traced = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return {"peak_rss_bytes": _high_water_rss(), "peak_rss_before_projection_bytes": before,
+            "projection_allocated_peak_bytes": int(traced), "map_bytes": int(bitmap.nbytes)}
 
 
 def projection_memory(height: int = 2048, width: int = 4096, degree: int = 16, *,
@@ -39,8 +59,9 @@ def projection_memory(height: int = 2048, width: int = 4096, degree: int = 16, *
     """Peak RSS of a fresh process that builds an (H, W, 3) float32 map and projects it.
 
     Returns a dict with ``peak_rss_bytes`` (whole process: interpreter, numpy,
-    the map, the projection), ``projection_bytes`` (the increase during the
-    projection), ``limit_bytes`` and ``ok`` (peak within the limit).
+    the map, the projection), ``projection_allocated_peak_bytes`` (the
+    projection's own peak numpy allocations, by tracemalloc), ``limit_bytes``
+    and ``ok`` (peak within the limit).
     """
     code = ("import json, sys; from harness.bench.memory import _child; "
             f"print(json.dumps(_child({int(height)}, {int(width)}, {int(degree)})))")
@@ -50,6 +71,5 @@ def projection_memory(height: int = 2048, width: int = 4096, degree: int = 16, *
                 "error": done.stderr.strip().splitlines()[-1] if done.stderr.strip() else f"exit {done.returncode}"}
     doc = json.loads(done.stdout.strip().splitlines()[-1])
     doc.update(height=height, width=width, degree=degree, limit_bytes=limit_bytes,
-               projection_bytes=doc["peak_rss_bytes"] - doc["peak_rss_before_projection_bytes"],
                ok=doc["peak_rss_bytes"] <= limit_bytes)
     return doc

@@ -126,7 +126,8 @@ def format_table(result: BenchResult) -> str:
         mc = result.memory_check
         if "peak_rss_bytes" in mc:
             lines.append(f"memory: quadrature {mc['width']}x{mc['height']} L{mc['degree']} in a fresh process: "
-                         f"peak RSS {mc['peak_rss_bytes'] / 2**20:.0f} MiB (projection +{mc['projection_bytes'] / 2**20:.0f} MiB; "
+                         f"peak RSS {mc['peak_rss_bytes'] / 2**20:.0f} MiB (the projection allocates at most "
+                         f"{mc['projection_allocated_peak_bytes'] / 2**20:.0f} MiB; "
                          f"limit {mc['limit_bytes'] / 2**30:.0f} GiB) {'ok' if mc['ok'] else 'OVER'}")
         else:
             lines.append(f"memory check failed: {mc.get('error')}")
