@@ -347,23 +347,15 @@ def _segment_sums(env, degree, boundaries, n, *, unit_square=None, directions=No
 
 
 def _pack_rows(m, rows) -> np.ndarray:
-    """(R, S) numpy array from R evaluated Dr.Jit arrays of width S, via one buffer.
+    """(R, S) numpy array from R evaluated Dr.Jit arrays of width S.
 
-    R small scatters (about 10 us each) beat R numpy conversions (about 20 us
-    each); the stride is opaque, so the kernels do not depend on S
-    (``ArrayXf64(...).numpy()`` compiles a new kernel for every width).
+    ``.numpy()`` views each (about 3 us); scattering them into one Dr.Jit
+    buffer would launch a kernel per row, ``np.asarray`` costs ~20 us per row.
     """
-    import drjit as dr
-
-    width = dr.width(rows[0])
-    out = dr.empty(type(rows[0]), len(rows) * width)
-    lane = dr.arange(m.UInt32, width)
-    stride = dr.opaque(m.UInt32, width)
+    out = np.empty((len(rows), len(rows[0])), dtype=np.float64)
     for j, row in enumerate(rows):
-        dr.scatter(out, row, lane + stride * j)
-    dr.eval(out)
-    dr.sync_thread()
-    return np.asarray(out).reshape(len(rows), width)
+        out[j] = row.numpy()
+    return out
 
 
 def _sums_for(env, degree, sampler, n, seed, boundaries):

@@ -12,8 +12,8 @@ Two ways in:
   normals (a G-buffer) gets Dr.Jit arrays back and nothing crosses to numpy;
 * numpy (:func:`irradiance`, :func:`radiance`, :func:`shade_lambertian`): an
   (N, 3) float32 C-ordered array is read by the kernel in place (no copy, no
-  transpose: the kernel gathers x, y, z at stride 3), and the result is
-  written channel-major into one buffer that numpy views without a copy.
+  transpose: the kernel gathers x, y, z at stride 3), and the channels are
+  copied once into channel-major numpy storage, returned as an (N, C) view.
 
 How the sum is arranged (m-major, the order of the recurrence): for each m the
 kernel accumulates ``P_c = sum_l k_l c_{l,m,c} q_l^m(z)`` and the matching
@@ -177,18 +177,18 @@ def _components(m, directions):
 
 
 def _channel_major_numpy(m, channels, n: int) -> np.ndarray:
-    """Evaluate C traced Floats of width N into one (C, N) buffer; return its (N, C) numpy view."""
+    """Evaluate C traced Floats of width N in one kernel; return an (N, C) view of (C, N) numpy storage."""
     import drjit as dr
 
-    # contiguous scatters into one buffer: numpy then views it without a copy
-    # (an Array3f would need a copy, and an interleaved (N, C) scatter is slow)
-    out = dr.empty(m.Float, len(channels) * n)
-    index = dr.arange(m.UInt32, n)
-    for c, value in enumerate(channels):
-        dr.scatter(out, value, index + c * n)
-    dr.eval(out)
+    # One kernel with C outputs, then one copy per channel into one buffer.
+    # (Scattering the channels into one Dr.Jit buffer launches a kernel per
+    # scatter, each recomputing the sum; an Array3f conversion copies too.)
+    dr.eval(*channels)
     dr.sync_thread()  # the LLVM back-end runs kernels asynchronously
-    return np.asarray(out).reshape(len(channels), n).T
+    out = np.empty((len(channels), n), np.float32)
+    for c, value in enumerate(channels):
+        out[c] = value.numpy()
+    return out.T
 
 
 def _evaluate_numpy(directions, coefficients, convolve: bool) -> np.ndarray:
