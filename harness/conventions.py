@@ -113,3 +113,25 @@ def rec709_luminance(rgb) -> np.ndarray:
     """Luminance of linear Rec.709 RGB (..., 3)."""
     rgb = np.asarray(rgb)
     return rgb[..., 0] * 0.212671 + rgb[..., 1] * 0.715160 + rgb[..., 2] * 0.072169
+
+
+def rotation_matrix(axis, degrees: float) -> np.ndarray:
+    """Right-handed rotation (3, 3) by ``degrees`` about ``axis`` (normalised here).
+
+    Unlike ``mitsuba.ScalarTransform4f().rotate``, the axis need not be unit
+    length. A zero angle gives the identity whatever the axis.
+    """
+    if degrees == 0.0:
+        return np.eye(3)
+    a = np.asarray(axis, dtype=np.float64)
+    norm = np.linalg.norm(a)
+    if norm == 0.0:
+        raise ValueError("rotation axis must be non-zero")
+    x, y, z = a / norm
+    t = np.radians(degrees)
+    c, s, C = np.cos(t), np.sin(t), 1.0 - np.cos(t)
+    return np.array([
+        [c + x * x * C, x * y * C - z * s, x * z * C + y * s],
+        [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
+        [z * x * C - y * s, z * y * C + x * s, c + z * z * C],
+    ])

@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..conventions import rotation_matrix
 from ..errors import UserError
 
 SCENES_DIR = Path(__file__).resolve().parents[2] / "scenes"
@@ -63,24 +64,6 @@ MESH_PARAMETERS = {
     "file": {"path": ("path", None), "normalize": ("bool", True)},
 }
 TRANSFORM_KEYS = ("translate", "rotate_axis", "rotate_degrees", "scale")
-
-
-def rotation_matrix(axis, degrees: float) -> np.ndarray:
-    """Right-handed rotation (3, 3) by ``degrees`` about ``axis`` (normalised here)."""
-    a = np.asarray(axis, dtype=np.float64)
-    norm = np.linalg.norm(a)
-    if degrees == 0.0:
-        return np.eye(3)
-    if norm == 0.0:
-        raise ValueError("rotation axis must be non-zero")
-    x, y, z = a / norm
-    t = math.radians(degrees)
-    c, s = math.cos(t), math.sin(t)
-    return np.array([
-        [c + x * x * (1 - c), x * y * (1 - c) - z * s, x * z * (1 - c) + y * s],
-        [y * x * (1 - c) + z * s, c + y * y * (1 - c), y * z * (1 - c) - x * s],
-        [z * x * (1 - c) - y * s, z * y * (1 - c) + x * s, c + z * z * (1 - c)],
-    ])
 
 
 @dataclass(frozen=True)
