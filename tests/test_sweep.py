@@ -31,11 +31,11 @@ def test_csv_has_exactly_the_expected_rows(tiny):
     expected = set()
     for env in TINY["envmaps"]:
         for d in TINY["degrees"]:
-            expected.add(("sphere", env, "quadrature", None, None, None, "none", d))
+            expected.add(("sphere", env, "quadrature", None, None, None, "none", "unshadowed", d))
             for s in TINY["samplers"]:
                 for seed in TINY["seeds"]:
                     for n in TINY["samples"]:
-                        expected.add(("sphere", env, "mc", s, n, seed, "none", d))
+                        expected.add(("sphere", env, "mc", s, n, seed, "none", "unshadowed", d))
     keys = [tuple(r[c] for c in IDENTITY) for r in rows]
     assert len(keys) == len(expected) == 2 * 3 * (1 + 2 * 2 * 2)
     assert set(keys) == expected
@@ -43,6 +43,7 @@ def test_csv_has_exactly_the_expected_rows(tiny):
         assert next(csv.reader(f)) == list(COLUMNS)
     for r in rows:
         assert r["rel_rmse"] > 0 and r["gt_noise_rel_rmse"] > 0 and r["rmse"] > 0
+        assert r["gt_max_depth"] == 2 and r["transfer_noise_rel_rmse"] is None
         if r["method"] == "quadrature":
             assert r["ssim"] is not None and r["flip"] is not None
             assert r["coeff_rel_error"] == 0.0

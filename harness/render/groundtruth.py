@@ -13,12 +13,8 @@ checksum when read back: a truncated or corrupt file is re-rendered.
 
 from __future__ import annotations
 
-import hashlib
-import io
-import json
 import os
 import time
-import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -26,7 +22,8 @@ import numpy as np
 
 from .. import backend
 from ..conventions import rec709_luminance
-from ..errors import InputValueError, UserError
+from ..errors import InputValueError
+from .cache import ArrayCache, cache_key
 
 CACHE_FORMAT = 1
 CACHE_ENV = "SHBENCH_CACHE_DIR"
@@ -227,68 +224,29 @@ def ground_truth_inputs(assets, env, settings: GroundTruthSettings, variant: str
     }
 
 
-def cache_key(inputs: dict) -> str:
-    return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()
-
-
 # --------------------------------------------------------------------------- cache
 
 
-class GroundTruthCache:
+class GroundTruthCache(ArrayCache):
     """Content-addressed store of half renders: ``<dir>/<key[:2]>/<key>.npz``.
 
     Each file holds the halves and a JSON header with the inputs and a SHA-256
     of the pixel bytes; :meth:`load` returns None (and warns) when a file is
-    missing, truncated, corrupt or for another key.
+    missing, truncated, corrupt or for another key. The layout is the generic
+    :class:`harness.render.cache.ArrayCache`.
     """
 
     def __init__(self, directory=None):
-        self.directory = Path(directory) if directory is not None else default_cache_dir()
-
-    def path(self, key: str) -> Path:
-        return self.directory / key[:2] / f"{key}.npz"
+        super().__init__(directory if directory is not None else default_cache_dir(), label="ground-truth",
+                         format=CACHE_FORMAT, dtypes={"halves": np.float32})
 
     def load(self, key: str):
         """(halves, header) or None."""
-        path = self.path(key)
-        if not path.exists():
-            return None
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                header = json.loads(bytes(data["header"]).decode())
-                halves = np.array(data["halves"], dtype=np.float32)
-            if header.get("key") != key or header.get("format") != CACHE_FORMAT:
-                raise ValueError("header does not match the key")
-            if _checksum(halves) != header.get("checksum"):
-                raise ValueError("pixel checksum mismatch")
-        except Exception as error:  # a damaged file must never be fatal: re-render
-            warnings.warn(f"ground-truth cache file {path} is unreadable ({error}); re-rendering it",
-                          RuntimeWarning, stacklevel=3)
-            return None
-        return halves, header
+        found = self.load_arrays(key, ("halves",))
+        return None if found is None else (found[0]["halves"], found[1])
 
     def store(self, key: str, halves: np.ndarray, header: dict) -> Path:
-        from ..io_utils import atomic_path
-
-        header = dict(header, key=key, format=CACHE_FORMAT, checksum=_checksum(halves))
-        buffer = io.BytesIO()
-        np.savez(buffer, halves=halves, header=np.frombuffer(json.dumps(header).encode(), dtype=np.uint8))
-        path = self.path(key)
-        try:
-            with atomic_path(path, suffix=".tmp") as tmp:
-                with open(tmp, "wb") as f:
-                    f.write(buffer.getvalue())
-                    f.flush()
-                    os.fsync(f.fileno())
-        except UserError as error:
-            warnings.warn(f"could not write the ground-truth cache ({error}); continuing without it",
-                          RuntimeWarning, stacklevel=3)
-        return path
-
-
-def _checksum(halves: np.ndarray) -> str:
-    a = np.ascontiguousarray(halves, dtype=np.float32)
-    return hashlib.sha256(str(a.shape).encode() + a.tobytes()).hexdigest()
+        return self.store_arrays(key, {"halves": np.ascontiguousarray(halves, dtype=np.float32)}, header)
 
 
 # --------------------------------------------------------------------------- render

@@ -13,7 +13,7 @@ from ..io_utils import write_text_atomic
 from ..sweep.results import read_csv, read_results_json
 from . import plots
 from .images import colorbar_png, mosaic, png_bytes
-from .summary import format_cell, markdown, summary_table
+from .summary import format_cell, markdown, summary_table, transport_table
 
 STYLE = """
 body{font-family:system-ui,sans-serif;margin:24px auto;max-width:1500px;color:#222;padding:0 16px}
@@ -76,6 +76,69 @@ def _grid_samples_degrees(images: Path, scene, env, sampler, window, counts, deg
     return png_bytes(mosaic(rows))
 
 
+def _grid_transports(images: Path, scene, envmaps, degree: int, main_depth: int, prt_depths: dict):
+    """Rows = envmaps; per transport its GT | its image | its error map (missing files leave gaps)."""
+    from ..sweep.plan import Group
+    from ..sweep.run import gt_image_name
+
+    rows = []
+    for env in envmaps:
+        base = f"{scene}__{env}"
+        row = []
+        for transport, depth in [("unshadowed", main_depth)] + list(prt_depths.items()):
+            tag = "" if transport == "unshadowed" else f"-{transport}"
+            row += [_load_png(images / f"{gt_image_name(Group(scene, env), depth, main_depth)}.png"),
+                    _load_png(images / f"{base}__q-none{tag}__L{degree}.png"),
+                    _load_png(images / f"{base}__q-none{tag}__L{degree}__error.png")]
+        rows.append(row)
+    if all(t is None for r in rows for t in r):
+        return None
+    return png_bytes(mosaic(rows))
+
+
+def _prt_section(rows, config, images: Path) -> str:
+    """Unshadowed SH vs shadowed vs interreflected PRT: table, plots, images (empty without PRT points)."""
+    header, table = transport_table(rows)
+    if not table:
+        return ""
+    parts = ["<h2>Shadowed and interreflected PRT</h2>",
+             f"<p>Precomputed radiance transfer (Sloan et al. 2002): per-pixel transfer vectors estimated by "
+             f"ray tracing the scene in Mitsuba ({config.get('prt_rays')} paths per G-buffer sample, "
+             f"bounces {config.get('prt_bounces')}), shaded by a dot product with the same lighting coefficients. "
+             "Each transport is judged against the ground truth it models: unshadowed SH and shadowed PRT "
+             "against <code>max_depth=2</code> (direct light with shadows), interreflected PRT against "
+             "<code>max_depth=-1</code> (unlimited bounces). On non-convex shapes the unshadowed error is the "
+             "model's error; the PRT noise (the transfer's own Monte Carlo noise, measured from two independent "
+             "halves of its rays) is part of the PRT error, like MC projection noise.</p>",
+             _table(header, table, left=4)]
+    scenes = list(dict.fromkeys(r[0] for r in table))
+    depths = {t: d for t, d in (("shadowed", 2), ("interreflected", None))}
+    degrees = config.get("image_degrees") or []
+    main_depth = config["ground_truth"]["max_depth"]
+    for scene in scenes:
+        parts.append(_figure(plots.transport_comparison(rows, scene),
+                             f"{scene}: error vs SH degree of unshadowed SH, shadowed PRT and interreflected PRT, "
+                             "each against its own GT (quadrature coefficients, no window)."))
+        prt_depths = {}
+        for r in rows:
+            if r["scene"] == scene and r.get("transport") in depths and r.get("gt_max_depth") is not None:
+                prt_depths.setdefault(r["transport"], r["gt_max_depth"])
+        prt_depths = {t: prt_depths[t] for t in ("shadowed", "interreflected") if t in prt_depths}
+        envmaps = list(dict.fromkeys(r[1] for r in table if r[0] == scene))
+        for degree in sorted({degrees[-1]} | ({2} & set(degrees))) if degrees else []:
+            png = _grid_transports(images, scene, envmaps, degree, main_depth, prt_depths)
+            columns = " | ".join(f"GT ({_depth(d)}) | {t} | error" for t, d in
+                                 [("unshadowed", main_depth)] + list(prt_depths.items()))
+            if png:
+                parts.append(_figure(png, f"{scene}, degree {degree}: rows = envmaps ({', '.join(envmaps)}); "
+                                          f"columns = {columns}."))
+    return "\n".join(parts)
+
+
+def _depth(depth) -> str:
+    return f"max_depth {depth}"
+
+
 def _table(header, rows, left=2) -> str:
     out = ["<table><tr>" + "".join(f'<th class="{"l" if i < left else ""}">{html.escape(h)}</th>' for i, h in enumerate(header)) + "</tr>"]
     for r in rows:
@@ -109,6 +172,7 @@ def build_html(folder) -> str:
     prov, groups = doc["provenance"], doc.get("groups", {})
     config = prov["config"]
     scenes, envmaps = config["scenes"], config["envmaps"]
+    all_scenes = scenes + [s for s in config.get("prt_scenes", []) if s not in scenes]
     images = folder / "images"
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>shbench: {html.escape(config['name'])}</title>"
              f"<style>{STYLE}</style></head><body>",
@@ -124,7 +188,8 @@ def build_html(folder) -> str:
              "near it are not resolved.</p>"]
     header, table = summary_table(rows, groups)
     parts += ["<h2>Summary</h2>", _table(header, table)]
-    for scene in scenes:
+    parts.append(_prt_section(rows, config, images))
+    for scene in all_scenes:
         parts.append(f"<h2>{html.escape(scene)}</h2>")
         parts.append(_figure(plots.error_vs_degree(rows, groups, scene),
                              f"{scene}: quadrature error vs SH degree per envmap, with the GT noise floor and the "

@@ -49,6 +49,11 @@ def _finite(v):
     return v is not None and isinstance(v, float) and math.isfinite(v) and v > 0
 
 
+def _unshadowed(r) -> bool:
+    """Classic SH shading (rows written before the transport axis have none)."""
+    return r.get("transport", "unshadowed") == "unshadowed"
+
+
 def _shown_degrees(degrees):
     wanted = [d for d in degrees if d in (0, 1, 2, 4, 8)]
     if max(degrees) not in wanted:
@@ -58,7 +63,7 @@ def _shown_degrees(degrees):
 
 def error_vs_samples(rows, scene: str, metric: str = "rel_rmse_debiased") -> bytes | None:
     """Log-log error vs N: rows = envmaps, columns = samplers, a line per degree (median, min-max band)."""
-    mc = [r for r in rows if r["method"] == "mc" and r["scene"] == scene and r["window"] == "none"]
+    mc = [r for r in rows if r["method"] == "mc" and r["scene"] == scene and r["window"] == "none" and _unshadowed(r)]
     if not mc:
         return None
     series = defaultdict(lambda: defaultdict(list))  # (envmap, sampler, degree) -> N -> values
@@ -70,7 +75,7 @@ def error_vs_samples(rows, scene: str, metric: str = "rel_rmse_debiased") -> byt
     samplers = list(dict.fromkeys(r["sampler"] for r in mc))
     degrees = _shown_degrees(sorted({r["degree"] for r in mc}))
     quad = {(r["envmap"], r["degree"]): r[metric] for r in rows
-            if r["method"] == "quadrature" and r["scene"] == scene and r["window"] == "none"}
+            if r["method"] == "quadrature" and r["scene"] == scene and r["window"] == "none" and _unshadowed(r)}
     fig, axes = plt.subplots(len(envmaps), len(samplers), figsize=(3.1 * len(samplers), 2.5 * len(envmaps)),
                              squeeze=False, sharex=True)
     colors = plt.cm.viridis(np.linspace(0, 0.9, len(degrees)))
@@ -107,7 +112,7 @@ def error_vs_samples(rows, scene: str, metric: str = "rel_rmse_debiased") -> byt
 
 def error_vs_degree(rows, groups: dict, scene: str, metric: str = "rel_rmse_debiased") -> bytes | None:
     """Error vs degree per envmap: quadrature per window, best MC, GT noise floor, R&H bound."""
-    q = [r for r in rows if r["method"] == "quadrature" and r["scene"] == scene]
+    q = [r for r in rows if r["method"] == "quadrature" and r["scene"] == scene and _unshadowed(r)]
     if not q:
         return None
     plt = _plt()
@@ -144,7 +149,7 @@ def error_vs_degree(rows, groups: dict, scene: str, metric: str = "rel_rmse_debi
 
 def window_tradeoff(rows, scene: str) -> bytes | None:
     """Per envmap: error and min irradiance vs degree for each window."""
-    q = [r for r in rows if r["method"] == "quadrature" and r["scene"] == scene]
+    q = [r for r in rows if r["method"] == "quadrature" and r["scene"] == scene and _unshadowed(r)]
     windows = list(dict.fromkeys(r["window"] for r in q))
     if len(windows) < 2:
         return None
@@ -171,4 +176,63 @@ def window_tradeoff(rows, scene: str) -> bytes | None:
     axes[1, 0].set_ylabel("min E / mean E (sphere)", fontsize=8)
     axes[0, 0].legend(fontsize=6)
     fig.suptitle(f"{scene}: windowing - error cost vs ringing (negative irradiance)", fontsize=10)
+    return _png(fig)
+
+
+TRANSPORT_STYLE = {"unshadowed": ("tab:gray", "o-"), "shadowed": ("tab:blue", "s-"),
+                   "interreflected": ("tab:orange", "^-")}
+
+
+def _depth_label(depth) -> str:
+    return "max_depth -1" if depth == -1 else f"max_depth {depth}"
+
+
+def transport_comparison(rows, scene: str, metric: str = "rel_rmse_debiased") -> bytes | None:
+    """Unshadowed SH vs shadowed vs interreflected PRT: error vs degree per envmap (quadrature, no window).
+
+    Each transport is judged against its own ground truth (``gt_max_depth``);
+    the dash-dot lines are those GTs' noise floors and the dotted lines the
+    PRT estimate's own Monte Carlo noise (``transfer_noise_rel_rmse``).
+    """
+    q = [r for r in rows if r["method"] == "quadrature" and r["scene"] == scene and r["window"] == "none"]
+    prt_envmaps = list(dict.fromkeys(r["envmap"] for r in q if not _unshadowed(r)))
+    if not prt_envmaps:
+        return None
+    plt = _plt()
+    n_cols = min(len(prt_envmaps), 5)
+    n_rows = math.ceil(len(prt_envmaps) / n_cols)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(max(3.4 * n_cols, 6.4), 3.0 * n_rows), squeeze=False)
+    for k, env in enumerate(prt_envmaps):
+        ax = axes[k // n_cols, k % n_cols]
+        mine = [r for r in q if r["envmap"] == env]
+        floors = {}
+        for transport, (color, style) in TRANSPORT_STYLE.items():
+            pts = sorted((r["degree"], r[metric], r.get("gt_max_depth"), r.get("transfer_noise_rel_rmse"))
+                         for r in mine if r.get("transport", "unshadowed") == transport)
+            pts = [p for p in pts if _finite(p[1])]
+            if not pts:
+                continue
+            depth = pts[0][2]
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], style, color=color, ms=3, lw=1.2,
+                    label=f"{transport} (vs GT {_depth_label(depth)})")
+            noise = [(p[0], p[3]) for p in pts if _finite(p[3])]
+            if noise:
+                ax.plot(*zip(*noise), ":", color=color, lw=0.9)
+            floor = next((r["gt_noise_rel_rmse"] for r in mine if r.get("gt_max_depth") == depth
+                          and _finite(r.get("gt_noise_rel_rmse"))), None)
+            if floor:
+                floors[depth] = floor
+        for depth, floor in floors.items():
+            ax.axhline(floor, color="tab:red" if depth == 2 else "tab:purple", lw=0.9, ls="-.",
+                       label=f"GT noise floor ({_depth_label(depth)})")
+        ax.set_yscale("log")
+        ax.set_title(env, fontsize=9)
+        ax.set_xlabel("SH degree L", fontsize=8)
+        ax.set_ylabel(metric, fontsize=8)
+        ax.grid(True, alpha=0.25)
+        ax.tick_params(labelsize=7)
+    for k in range(len(prt_envmaps), n_rows * n_cols):
+        axes[k // n_cols, k % n_cols].axis("off")
+    axes[0, 0].legend(fontsize=6)
+    fig.suptitle(f"{scene}: unshadowed SH vs shadowed PRT vs interreflected PRT (dotted: PRT noise)", fontsize=10)
     return _png(fig)

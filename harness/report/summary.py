@@ -13,8 +13,13 @@ def _median(values):
     return float(np.median(v)) if v else None
 
 
+def _unshadowed(r) -> bool:
+    return r.get("transport", "unshadowed") == "unshadowed"
+
+
 def summary_table(rows: list[dict], groups: dict) -> tuple[list[str], list[list]]:
-    """(header, rows) of the summary: noise floor, quadrature error per degree, MC at max N."""
+    """(header, rows) of the summary: noise floor, quadrature error per degree, MC at max N (unshadowed SH)."""
+    rows = [r for r in rows if _unshadowed(r)]
     degrees = sorted({r["degree"] for r in rows})
     shown = [d for d in degrees if d in (0, 1, 2, 4, 8)] or degrees
     samplers = list(dict.fromkeys(r["sampler"] for r in rows if r["method"] == "mc"))
@@ -39,6 +44,36 @@ def summary_table(rows: list[dict], groups: dict) -> tuple[list[str], list[list]
     return header, table
 
 
+def transport_table(rows: list[dict]) -> tuple[list[str], list[list]]:
+    """(header, rows): per PRT group and transport, the quadrature error per degree against its own GT.
+
+    Empty when the sweep has no PRT points. Columns: scene, envmap, transport,
+    the GT it is judged against, its noise floor, the PRT noise at the highest
+    degree, then ``rel_rmse_debiased`` per shown degree.
+    """
+    q = [r for r in rows if r["method"] == "quadrature" and r["window"] == "none"]
+    groups = list(dict.fromkeys((r["scene"], r["envmap"]) for r in q if not _unshadowed(r)))
+    if not groups:
+        return [], []
+    degrees = sorted({r["degree"] for r in q})
+    shown = [d for d in degrees if d in (0, 1, 2, 4, 6, 8)] or degrees
+    header = ["scene", "envmap", "transport", "GT max_depth", "GT noise floor", f"PRT noise L={max(degrees)}"]
+    header += [f"L={d}" for d in shown]
+    table = []
+    for scene, envmap in groups:
+        mine = [r for r in q if r["scene"] == scene and r["envmap"] == envmap]
+        for transport in ("unshadowed", "shadowed", "interreflected"):
+            rs = {r["degree"]: r for r in mine if r.get("transport", "unshadowed") == transport}
+            if not rs:
+                continue
+            top = rs.get(max(degrees), next(iter(rs.values())))
+            line = [scene, envmap, transport, str(top.get("gt_max_depth")), top.get("gt_noise_rel_rmse"),
+                    top.get("transfer_noise_rel_rmse")]
+            line += [rs[d]["rel_rmse_debiased"] if d in rs else None for d in shown]
+            table.append(line)
+    return header, table
+
+
 def format_cell(value) -> str:
     if value is None:
         return "–"
@@ -56,6 +91,14 @@ def markdown(rows: list[dict], groups: dict, title: str, provenance: dict) -> st
              "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for line in table:
         lines.append("| " + " | ".join(format_cell(v) for v in line) + " |")
+    header, table = transport_table(rows)
+    if table:
+        lines += ["", "## Shadowed and interreflected PRT", "",
+                  "Quadrature coefficients, no window; each transport judged against the ground truth of its "
+                  "`max_depth` (2: direct light with shadows, -1: unlimited interreflection).", "",
+                  "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        for line in table:
+            lines.append("| " + " | ".join(format_cell(v) for v in line) + " |")
     p = provenance
     lines += ["", f"{len(rows)} points; shbench {p.get('harness_version')} ({(p.get('git_commit') or 'no git')[:10]}), "
               f"mitsuba {p.get('mitsuba')}, drjit {p.get('drjit')}, variant {p.get('variant')}.", ""]

@@ -26,9 +26,25 @@ Example (``configs/default-sweep.toml``)::
     subpixel = 2                   # G-buffer rays per pixel side: the SH image averages the
                                    # pixel footprint like the GT's box filter
 
+    [prt]                          # precomputed radiance transfer: the "transport" axis
+    scenes = ["torus-knot"]        # scenes shaded by shadowed / interreflected PRT as well
+    envmaps = ["city", "studio"]   # default: every envmap of the sweep
+    transports = ["shadowed", "interreflected"]
+    rays = 256                     # paths per G-buffer sample (even: two independent halves)
+    bounces = -1                   # interreflection bounces; -1 = unlimited (GT max_depth = -1)
+    seed = 0
+
     [report]
     image_degrees = [0, 1, 2, 4, 8]
     perceptual = "quadrature"      # which points get SSIM/FLIP
+
+Transport axis. Every point has a ``transport``: ``unshadowed`` (classic SH
+irradiance, judged against the GT of ``ground_truth.max_depth``), and, for
+the (scene, envmap) groups of ``[prt]``, ``shadowed`` (judged against the GT
+of ``max_depth = 2``) and ``interreflected`` (``max_depth = bounces + 2``, or
+-1 for unlimited bounces). A PRT scene that is not in ``scenes`` gets groups
+for the PRT envmaps only. The transfer vectors depend on the scene alone: one
+estimate (cached on disk) serves every envmap.
 
 Every key is checked: an unknown key, a wrong type or an out-of-range value is
 a :class:`UserError` naming the key and the file (and the line for TOML syntax).
@@ -50,6 +66,8 @@ CONFIGS_DIR = Path(__file__).resolve().parents[2] / "configs"
 DEFAULT_CONFIG = CONFIGS_DIR / "default-sweep.toml"
 GT_SAMPLERS = ("multijitter", "stratified", "ldsampler", "orthogonal", "independent")
 PERCEPTUAL = ("none", "quadrature", "first-seed", "all")
+TRANSPORTS = ("unshadowed", "shadowed", "interreflected")
+PRT_TRANSPORTS = TRANSPORTS[1:]
 
 
 @dataclass(frozen=True)
@@ -84,6 +102,12 @@ class SweepConfig:
         Which points get SSIM and FLIP (12 ms a point at 64^2): none; quadrature
         points; those and MC points of the first seed; every point.
     mc_windows : windows applied to MC coefficients (``windows`` is for quadrature).
+    prt_scenes : scenes that are also shaded with PRT (the transport axis).
+    prt_envmaps : envmaps of the PRT groups (empty: all ``envmaps``).
+    prt_transports : subset of {"shadowed", "interreflected"}.
+    prt_rays : paths per G-buffer sample of the transfer estimate (even).
+    prt_bounces : interreflection bounces (>= 1, or -1 = unlimited).
+    prt_seed : seed of the transfer estimate.
     """
 
     name: str = "sweep"
@@ -99,6 +123,12 @@ class SweepConfig:
     image_degrees: tuple[int, ...] = (0, 1, 2, 4, 8)
     perceptual: str = "quadrature"
     mc_windows: tuple[str, ...] = ("none",)
+    prt_scenes: tuple[str, ...] = ()
+    prt_envmaps: tuple[str, ...] = ()
+    prt_transports: tuple[str, ...] = PRT_TRANSPORTS
+    prt_rays: int = 256
+    prt_bounces: int = -1
+    prt_seed: int = 0
 
     def __post_init__(self):
         validate(self)
@@ -106,6 +136,31 @@ class SweepConfig:
     @property
     def max_degree(self) -> int:
         return max(self.degrees)
+
+    @property
+    def all_scenes(self) -> tuple[str, ...]:
+        """``scenes`` followed by the PRT scenes not among them."""
+        return self.scenes + tuple(s for s in self.prt_scenes if s not in self.scenes)
+
+    def envmaps_of(self, scene: str) -> tuple[str, ...]:
+        """The envmaps ``scene`` is swept with."""
+        return self.envmaps if scene in self.scenes else (self.prt_envmaps or self.envmaps)
+
+    def transports_of(self, scene: str, envmap: str) -> tuple[str, ...]:
+        """("unshadowed",) plus the PRT transports where (scene, envmap) is a PRT group."""
+        if scene in self.prt_scenes and envmap in (self.prt_envmaps or self.envmaps):
+            return ("unshadowed",) + self.prt_transports
+        return ("unshadowed",)
+
+    def gt_max_depth(self, transport: str) -> int:
+        """``max_depth`` of the ground truth a point of ``transport`` is judged against."""
+        if transport == "unshadowed":
+            return self.ground_truth.max_depth
+        if transport == "shadowed":
+            return 2
+        from ..render.prt import matching_max_depth
+
+        return matching_max_depth(self.prt_bounces)
 
     def to_dict(self) -> dict:
         return json.loads(json.dumps(asdict(self)))
@@ -180,11 +235,25 @@ def validate(c: SweepConfig) -> None:
         raise UserError(f"unknown ground_truth.sampler {g.sampler!r}; choose from {', '.join(GT_SAMPLERS)}")
     if isinstance(g.max_depth, bool) or not isinstance(g.max_depth, int) or not (g.max_depth == -1 or g.max_depth >= 1):
         raise UserError(f"ground_truth.max_depth must be -1 or >= 1, got {g.max_depth!r}")
+    object.__setattr__(c, "prt_scenes", _names(c.prt_scenes, "prt.scenes"))
+    object.__setattr__(c, "prt_envmaps", _names(c.prt_envmaps, "prt.envmaps", c.envmaps))
+    transports = _names(c.prt_transports, "prt.transports", PRT_TRANSPORTS)
+    object.__setattr__(c, "prt_transports", tuple(t for t in PRT_TRANSPORTS if t in transports))
+    if c.prt_scenes and not c.prt_transports:
+        raise UserError("prt.transports must list shadowed and/or interreflected when prt.scenes is set")
+    if isinstance(c.prt_rays, bool) or not isinstance(c.prt_rays, int) or c.prt_rays < 2 or c.prt_rays % 2:
+        raise UserError(f"prt.rays must be an even integer >= 2 (two independent halves), got {c.prt_rays!r}")
+    if isinstance(c.prt_bounces, bool) or not isinstance(c.prt_bounces, int) or not (
+            c.prt_bounces == -1 or 1 <= c.prt_bounces <= 64):
+        raise UserError(f"prt.bounces must be -1 (unlimited) or 1..64 interreflection bounces, got {c.prt_bounces!r}")
+    if isinstance(c.prt_seed, bool) or not isinstance(c.prt_seed, int) or not 0 <= c.prt_seed < 2**31:
+        raise UserError(f"prt.seed must be an integer in [0, 2^31), got {c.prt_seed!r}")
 
 
-_TOP_KEYS = {"name", "envmaps", "scenes", "degrees", "seeds", "quadrature", "mc", "ground_truth", "report"}
+_TOP_KEYS = {"name", "envmaps", "scenes", "degrees", "seeds", "quadrature", "mc", "ground_truth", "prt", "report"}
 _TABLE_KEYS = {
     "quadrature": {"enabled", "windows"},
+    "prt": {"scenes", "envmaps", "transports", "rays", "bounces", "seed"},
     "mc": {"samplers", "samples", "windows"},
     "ground_truth": {f.name for f in fields(GroundTruthConfig)},
     "report": {"image_degrees", "perceptual"},
@@ -228,6 +297,9 @@ def from_dict(doc: dict, source: str = "config") -> SweepConfig:
         kwargs["samples"] = mc["samples"]
     if "ground_truth" in doc:
         kwargs["ground_truth"] = GroundTruthConfig(**doc["ground_truth"])
+    for key in ("scenes", "envmaps", "transports", "rays", "bounces", "seed"):
+        if key in doc.get("prt", {}):
+            kwargs[f"prt_{key}"] = doc["prt"][key]
     for key in ("image_degrees", "perceptual"):
         if key in doc.get("report", {}):
             kwargs[key] = doc["report"][key]

@@ -1,10 +1,11 @@
 """A sweep expanded into work units: one (scene, envmap) group and one coefficient source each.
 
-A *group* shares one ground truth, one G-buffer and one exact projection. A
-*unit* is one coefficient source inside a group - quadrature with one window,
-or one MC (sampler, seed) - and yields a row per degree (and per sample count
-for MC). Units are what a sweep writes as they finish and what ``--resume``
-skips.
+A *group* shares one G-buffer, one exact projection and its ground truths
+(one per ``max_depth`` its transports are judged against). A *unit* is one
+coefficient source inside a group - quadrature with one window, or one MC
+(sampler, seed) - shaded with one transport (unshadowed SH, shadowed or
+interreflected PRT), and yields a row per degree (and per sample count for
+MC). Units are what a sweep writes as they finish and what ``--resume`` skips.
 """
 
 from __future__ import annotations
@@ -32,29 +33,43 @@ class Unit:
     window: str = "none"
     sampler: str | None = None
     seed: int | None = None
+    transport: str = "unshadowed"  # "unshadowed" | "shadowed" | "interreflected"
 
     @property
     def unit_id(self) -> str:
-        text = f"{self.group.scene}|{self.group.envmap}|{self.method}|{self.window}|{self.sampler}|{self.seed}"
+        text = (f"{self.group.scene}|{self.group.envmap}|{self.method}|{self.window}|{self.sampler}|{self.seed}"
+                f"|{self.transport}")
         return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+    @property
+    def source(self) -> tuple:
+        """What determines the coefficients (everything but the window and the transport)."""
+        return self.method, self.sampler, self.seed
 
     @property
     def label(self) -> str:
         what = f"quadrature/{self.window}" if self.method == "quadrature" else f"mc/{self.sampler}/seed {self.seed}"
-        return f"{self.group.label}: {what}"
+        via = "" if self.transport == "unshadowed" else f" ({self.transport} PRT)"
+        return f"{self.group.label}: {what}{via}"
 
 
 def plan(config: SweepConfig) -> list[Unit]:
-    """Every unit of ``config``, grouped by (scene, envmap), in a fixed order."""
+    """Every unit of ``config``, grouped by (scene, envmap), in a fixed order.
+
+    Inside a group: per coefficient source, every transport of the group, so
+    a source's coefficients are computed once and shaded by each transfer.
+    """
     units = []
-    for scene in config.scenes:
-        for envmap in config.envmaps:
+    for scene in config.all_scenes:
+        for envmap in config.envmaps_of(scene):
             group = Group(scene, envmap)
+            transports = config.transports_of(scene, envmap)
             if config.quadrature:
-                units += [Unit(group, "quadrature", window) for window in config.windows]
+                units += [Unit(group, "quadrature", window, transport=t)
+                          for window in config.windows for t in transports]
             for sampler in config.samplers:
-                units += [Unit(group, "mc", window, sampler, seed)
-                          for window in config.mc_windows for seed in config.seeds]
+                units += [Unit(group, "mc", window, sampler, seed, t)
+                          for window in config.mc_windows for seed in config.seeds for t in transports]
     return units
 
 

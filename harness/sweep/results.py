@@ -1,14 +1,26 @@
 """Sweep results: one row per point, a column per metric (the ``results.csv`` schema).
 
-Identity columns: scene, envmap, method, sampler, n_samples, seed, window, degree.
+Identity columns: scene, envmap, method, sampler, n_samples, seed, window,
+transport, degree. ``transport`` is how the coefficients are shaded:
+``unshadowed`` (classic SH irradiance), ``shadowed`` or ``interreflected``
+(precomputed radiance transfer); ``gt_max_depth`` says which ground truth the
+point is judged against (``max_depth`` of Mitsuba's path tracer: 2 = direct
+light with shadows, -1 = unlimited bounces).
 Metric columns (pooled RGB over covered pixels unless said otherwise):
 rmse, rel_rmse, rel_mse, mae, max_error, psnr, rel_rmse_debiased, mse_debiased,
 mse_debiased_stderr, debiased_z, gt_noise_rel_rmse, luminance_rel_rmse,
 luminance_rel_rmse_debiased, ssim, flip (empty where not computed),
 negative_fraction (pixels with negative SH irradiance), sphere_negative_fraction
-and sphere_min_irradiance_rel (over 8192 directions, min E / mean E),
-coeff_rel_error (||c - c_exact|| / ||c_exact|| against the quadrature at the
-same degree), window_strength (Laplacian lambda; 0 otherwise).
+and sphere_min_irradiance_rel (unshadowed irradiance of the lighting over 4096
+Fibonacci directions: the fraction with a negative channel, and min luminance
+E / mean E), coeff_rel_error (||c - c_exact|| / ||c_exact|| against the
+quadrature at the same degree), window_strength (Laplacian lambda; 0
+otherwise), transfer_noise_rel_rmse (PRT only: RMS Monte Carlo noise of the
+PRT-shaded image from the transfer's two independent halves, relative to
+rms(GT); part of the point's error, like MC projection noise).
+
+Files written before the transport axis (no ``transport`` column) read as
+``unshadowed``.
 """
 
 from __future__ import annotations
@@ -23,16 +35,19 @@ from ..errors import UserError
 from ..io_utils import write_json_atomic, write_text_atomic
 
 RESULTS_API_VERSION = 1
-IDENTITY = ("scene", "envmap", "method", "sampler", "n_samples", "seed", "window", "degree")
+IDENTITY = ("scene", "envmap", "method", "sampler", "n_samples", "seed", "window", "transport", "degree")
 METRICS = (
     "rmse", "rel_rmse", "rel_mse", "mae", "max_error", "psnr",
     "rel_rmse_debiased", "mse_debiased", "mse_debiased_stderr", "debiased_z", "gt_noise_rel_rmse",
     "luminance_rel_rmse", "luminance_rel_rmse_debiased", "ssim", "flip",
     "negative_fraction", "sphere_negative_fraction", "sphere_min_irradiance_rel",
-    "coeff_rel_error", "window_strength",
+    "coeff_rel_error", "window_strength", "transfer_noise_rel_rmse",
 )
-COLUMNS = IDENTITY + METRICS
-INTEGER_COLUMNS = ("n_samples", "seed", "degree")
+INFO = ("gt_max_depth",)
+COLUMNS = IDENTITY + INFO + METRICS
+INTEGER_COLUMNS = ("n_samples", "seed", "degree", "gt_max_depth")
+# columns added after files were written: (column, value of old files)
+MIGRATIONS = (("transport", "unshadowed"),)
 
 
 def _format(value) -> str:
@@ -72,10 +87,16 @@ def read_csv(path) -> list[dict]:
         raise UserError(f"{path} does not exist; is this a shbench results folder?")
     with open(path, newline="", encoding="utf-8") as f:
         reader = csv.DictReader(f)
-        missing = [c for c in IDENTITY if c not in (reader.fieldnames or [])]
+        fieldnames = list(reader.fieldnames or [])
+        added = [(c, v) for c, v in MIGRATIONS if c not in fieldnames]
+        missing = [c for c in IDENTITY if c not in fieldnames and c not in dict(added)]
         if missing:
             raise UserError(f"{path} is not a shbench results.csv (missing columns {', '.join(missing)})")
-        return [{c: _parse(c, row.get(c, "")) for c in reader.fieldnames} for row in reader]
+        rows = [{c: _parse(c, row.get(c, "")) for c in fieldnames} for row in reader]
+    for row in rows:
+        for column, value in added:
+            row[column] = value
+    return rows
 
 
 def point_key(row: dict) -> tuple:

@@ -1,7 +1,9 @@
 """Running a sweep: groups share GT, G-buffer and projection; units are written as they finish.
 
 Efficiency (what makes the default sweep minutes, not hours):
-* one ground truth (cached on disk) and one G-buffer per (scene, envmap);
+* one ground truth per judged ``max_depth`` (cached on disk) and one
+  G-buffer per (scene, envmap); PRT transfer vectors once per scene (cached
+  on disk, shared by every envmap);
 * projection once at max(degrees), truncated for lower degrees;
 * MC sample counts nested: one pass per (sampler, seed) yields every N;
 * every point shaded by one fused Dr.Jit kernel over all covered pixels.
@@ -37,13 +39,27 @@ IMAGES_DIR = "images"
 
 
 @dataclass
+class Judge:
+    """One ground truth of a group and what the metrics need of it."""
+
+    gt: object  # harness.render.GroundTruth
+    mask: np.ndarray  # (H, W) pixels covered in the GT and the G-buffer
+    judged: np.ndarray  # indices of those pixels among the G-buffer's covered pixels
+    noise: dict
+
+    @property
+    def max_depth(self) -> int:
+        return self.gt.settings.max_depth
+
+
+@dataclass
 class GroupContext:
     """What every unit of a group shares."""
 
     group: Group
     env: object
     spec: object
-    gt: object
+    gt: object  # the ground truth of ground_truth.max_depth (unshadowed points)
     gbuffer: object
     mask: np.ndarray
     exact: np.ndarray  # quadrature coefficients at max degree ((L+1)^2, 3)
@@ -52,6 +68,18 @@ class GroupContext:
     transfer: object  # harness.render.transfer.Transfer of the G-buffer's covered pixels
     judged: np.ndarray  # which of those pixels are also fully covered in the GT (the metric mask)
     seconds: dict = field(default_factory=dict)
+    judges: dict = field(default_factory=dict)  # max_depth -> Judge
+    transfers: dict = field(default_factory=dict)  # transport -> Transfer
+    memo: dict = field(default_factory=dict)  # coefficient sets and windows shared by a group's units
+
+    def judge_of(self, transport: str, config: SweepConfig) -> Judge:
+        return self.judges[config.gt_max_depth(transport)]
+
+    def info(self) -> dict:
+        """The group's entry of results.json: the main GT's noise, every GT and transfer, timings."""
+        return {**self.noise, "seconds": self.seconds,
+                "ground_truths": {str(d): j.noise for d, j in self.judges.items()},
+                "transfers": {t: tr.provenance for t, tr in self.transfers.items() if tr.provenance}}
 
 
 def _git_commit() -> str | None:
@@ -82,12 +110,30 @@ def provenance(config: SweepConfig, variant: str) -> dict:
     }
 
 
+def _judge(gt, gbuffer, group: Group, resolution: int) -> Judge:
+    mask = gt.mask & gbuffer.mask
+    if not mask.any():
+        raise UserError(f"scene {group.scene!r} covers no pixel at resolution {resolution}; check its camera")
+    y = gt.image[mask].astype(np.float64)
+    var = gt.variance[mask]
+    noise = {
+        "gt_noise_rel_rmse": float(math.sqrt(var.mean()) / math.sqrt((y * y).mean())),
+        "render_seconds": gt.render_seconds,
+        "cache_hit": gt.cache_hit,
+        "key": gt.key,
+        "n_pixels": int(mask.sum()),
+        "max_depth": int(gt.settings.max_depth),
+    }
+    return Judge(gt, mask, np.flatnonzero(mask.ravel()[gbuffer.pixel_index]), noise)
+
+
 def prepare_group(group: Group, config: SweepConfig) -> GroupContext:
-    """Load, render (or read the cached GT), trace the G-buffer, project exactly."""
+    """Load, render (or read the cached GTs), trace the G-buffer, project exactly, get the transfers."""
     from ..envmap import load_environment
     from ..metrics import default_exposure
     from ..projection import project
     from ..render import GroundTruthSettings, build_gbuffer, render_ground_truth
+    from ..render.prt import PRTSettings, prt_transfer
     from ..render.transfer import unshadowed_transfer
     from ..scene import build_assets, load_scene
 
@@ -99,44 +145,60 @@ def prepare_group(group: Group, config: SweepConfig) -> GroupContext:
     assets = build_assets(spec)
     seconds["load"] = time.perf_counter() - t
     t = time.perf_counter()
-    gt = render_ground_truth(assets, env, GroundTruthSettings(spp=g.spp, sampler=g.sampler, seed=g.seed,
-                                                              max_depth=g.max_depth, variant=g.variant))
+    transports = config.transports_of(group.scene, group.envmap)
+    depths = list(dict.fromkeys([g.max_depth] + [config.gt_max_depth(tr) for tr in transports]))
+    gts = {d: render_ground_truth(assets, env, GroundTruthSettings(spp=g.spp, sampler=g.sampler, seed=g.seed,
+                                                                   max_depth=d, variant=g.variant))
+           for d in depths}
     seconds["ground_truth"] = time.perf_counter() - t
     t = time.perf_counter()
     gbuffer = build_gbuffer(assets, subpixel=g.subpixel)
     seconds["gbuffer"] = time.perf_counter() - t
-    mask = gt.mask & gbuffer.mask
-    if not mask.any():
-        raise UserError(f"scene {group.scene!r} covers no pixel at resolution {g.resolution}; check its camera")
+    judges = {d: _judge(gt, gbuffer, group, g.resolution) for d, gt in gts.items()}
+    main = judges[g.max_depth]
     t = time.perf_counter()
     exact = project(env, config.max_degree).values
     seconds["projection"] = time.perf_counter() - t
     t = time.perf_counter()
-    transfer = unshadowed_transfer(gbuffer, config.max_degree)
-    judged = np.flatnonzero(mask.ravel()[gbuffer.pixel_index])
+    transfers = {"unshadowed": unshadowed_transfer(gbuffer, config.max_degree)}
     seconds["transfer"] = time.perf_counter() - t
-    y = gt.image[mask].astype(np.float64)
-    var = gt.variance[mask]
-    noise = {
-        "gt_noise_rel_rmse": float(math.sqrt(var.mean()) / math.sqrt((y * y).mean())),
-        "render_seconds": gt.render_seconds,
-        "cache_hit": gt.cache_hit,
-        "key": gt.key,
-        "n_pixels": int(mask.sum()),
-    }
-    return GroupContext(group, env, spec, gt, gbuffer, mask, exact, default_exposure(gt.image, mask), noise,
-                        transfer, judged, seconds)
+    for transport in transports[1:]:
+        t = time.perf_counter()
+        settings = PRTSettings(rays=config.prt_rays, seed=config.prt_seed, variant=g.variant,
+                               bounces=0 if transport == "shadowed" else config.prt_bounces)
+        transfers[transport] = prt_transfer(assets, gbuffer, config.max_degree, settings)
+        seconds[f"transfer_{transport}"] = time.perf_counter() - t
+    return GroupContext(group, env, spec, main.gt, gbuffer, main.mask, exact, default_exposure(main.gt.image, main.mask),
+                        main.noise, transfers["unshadowed"], main.judged, seconds, judges, transfers)
 
 
 def _coefficient_sets(ctx: GroupContext, unit: Unit, config: SweepConfig) -> dict:
-    """{n_samples or None: coefficients at max degree} for one unit."""
+    """{n_samples or None: coefficients at max degree} for one unit (computed once per source and group)."""
+    key = ("coefficients",) + unit.source
+    if key in ctx.memo:
+        return ctx.memo[key]
     if unit.method == "quadrature":
-        return {None: ctx.exact}
-    from ..projection import project_mc_nested
+        sets = {None: ctx.exact}
+    else:
+        from ..projection import project_mc_nested
 
-    nested = project_mc_nested(ctx.env, config.max_degree, sampler=unit.sampler, n_samples=list(config.samples),
-                               seed=unit.seed)
-    return {n: c.values for n, c in nested.items()}
+        nested = project_mc_nested(ctx.env, config.max_degree, sampler=unit.sampler,
+                                   n_samples=list(config.samples), seed=unit.seed)
+        sets = {n: c.values for n, c in nested.items()}
+    if len(ctx.memo) > 256:  # units of one source are planned together: old entries are done with
+        ctx.memo.clear()
+    ctx.memo[key] = sets
+    return sets
+
+
+def _windowed(ctx: GroupContext, unit: Unit, n_samples, degree: int, coefficients) -> tuple[np.ndarray, float]:
+    """:func:`harness.sh.windows.apply_window`, once per (source, N, degree, window) of a group."""
+    from ..sh.windows import apply_window
+
+    key = ("window",) + unit.source + (n_samples, degree, unit.window)
+    if key not in ctx.memo:
+        ctx.memo[key] = apply_window(coefficients, unit.window)
+    return ctx.memo[key]
 
 
 def _wants_perceptual(unit: Unit, config: SweepConfig) -> bool:
@@ -158,26 +220,32 @@ def run_unit(ctx: GroupContext, unit: Unit, config: SweepConfig, images_dir: Pat
     """
     from ..conventions import n_coefficients
     from ..metrics import LUMINANCE, error_statistics_batch, flip_masked, ssim_masked
-    from ..sh.windows import apply_window, sphere_irradiance_batch
+    from ..sh.windows import sphere_irradiance_batch
 
     k_max = n_coefficients(config.max_degree)
+    judge = ctx.judge_of(unit.transport, config)
+    transfer = ctx.transfers[unit.transport]
+    gt, mask = judge.gt, judge.mask
     points, batch = [], []
     for n_samples, full in _coefficient_sets(ctx, unit, config).items():
         for degree in config.degrees:
             k = n_coefficients(degree)
-            coeffs, strength = apply_window(full[:k], unit.window)
+            coeffs, strength = _windowed(ctx, unit, n_samples, degree, full[:k])
             padded = np.zeros((k_max, 3))
             padded[:k] = coeffs
             error = float(np.linalg.norm(full[:k] - ctx.exact[:k]) / np.linalg.norm(ctx.exact[:k]))
             points.append((n_samples, degree, strength, error))
             batch.append(padded)
     coefficients = np.stack(batch, axis=-1)  # (K, 3, P)
-    shaded = ctx.transfer.shade(coefficients)  # (M_gbuffer, 3, P)
-    pixels = shaded[ctx.judged]
-    y = ctx.gt.image[ctx.mask].astype(np.float64)
-    rgb = error_statistics_batch(y, pixels, ctx.gt.variance[ctx.mask])
+    shaded = transfer.shade(coefficients)  # (M_gbuffer, 3, P)
+    pixels = shaded[judge.judged]
+    y = gt.image[mask].astype(np.float64)
+    rgb = error_statistics_batch(y, pixels, gt.variance[mask])
     lum = error_statistics_batch(y @ LUMINANCE, np.einsum("mcp,c->mp", pixels, LUMINANCE),
-                                 ctx.gt.luminance_variance[ctx.mask])
+                                 gt.luminance_variance[mask])
+    transfer_var = transfer.noise_variance(coefficients)
+    transfer_noise = (np.sqrt(transfer_var[judge.judged].mean(axis=(0, 1))) / math.sqrt(float((y * y).mean()))
+                      if transfer_var is not None else None)
     negative = (pixels < 0).any(axis=1).mean(axis=0)
     sphere = sphere_irradiance_batch(coefficients)  # (D, 3, P)
     sphere_neg = (sphere < 0).any(axis=1).mean(axis=0)
@@ -189,7 +257,7 @@ def run_unit(ctx: GroupContext, unit: Unit, config: SweepConfig, images_dir: Pat
     for p, (n_samples, degree, strength, coeff_error) in enumerate(points):
         row = {"scene": unit.group.scene, "envmap": unit.group.envmap, "method": unit.method,
                "sampler": unit.sampler, "n_samples": n_samples, "seed": unit.seed, "window": unit.window,
-               "degree": degree}
+               "transport": unit.transport, "degree": degree, "gt_max_depth": judge.max_depth}
         for key in ("rmse", "rel_rmse", "rel_mse", "mae", "max_error", "psnr", "rel_rmse_debiased",
                     "mse_debiased", "mse_debiased_stderr", "debiased_z", "gt_noise_rel_rmse"):
             row[key] = _finite(rgb[key][p])
@@ -200,14 +268,15 @@ def run_unit(ctx: GroupContext, unit: Unit, config: SweepConfig, images_dir: Pat
         row["sphere_min_irradiance_rel"] = _finite(sphere_min[p])
         row["coeff_rel_error"] = coeff_error
         row["window_strength"] = float(strength)
+        row["transfer_noise_rel_rmse"] = None if transfer_noise is None else _finite(transfer_noise[p])
         wants_image = images_dir is not None and degree in config.image_degrees and _stores_images(unit, config)
         if perceptual or wants_image:
             image = ctx.gbuffer.scatter(shaded[:, :, p])
             if perceptual:
-                row["ssim"] = _finite(ssim_masked(ctx.gt.image, image, ctx.mask, ctx.exposure))
-                row["flip"] = _finite(flip_masked(ctx.gt.image, image, ctx.mask))
+                row["ssim"] = _finite(ssim_masked(gt.image, image, mask, ctx.exposure))
+                row["flip"] = _finite(flip_masked(gt.image, image, mask))
             if wants_image:
-                _write_point_images(ctx, unit, n_samples, degree, image, images_dir)
+                _write_point_images(ctx, unit, n_samples, degree, image, images_dir, judge)
         rows.append(row)
     return rows
 
@@ -218,32 +287,45 @@ def _finite(value):
 
 
 def _stores_images(unit: Unit, config: SweepConfig) -> bool:
+    if unit.transport != "unshadowed":  # PRT: the comparison images, quadrature without window
+        return unit.method == "quadrature" and unit.window == ("none" if "none" in config.windows else config.windows[0])
     if unit.method == "quadrature":
         return True
     return bool(config.samplers) and unit.sampler == config.samplers[0] and unit.seed == config.seeds[0] \
         and unit.window == config.mc_windows[0]
 
 
-def image_name(group: Group, method: str, window: str, sampler, n_samples, degree: int) -> str:
+def image_name(group: Group, method: str, window: str, sampler, n_samples, degree: int,
+               transport: str = "unshadowed") -> str:
     tag = f"q-{window}" if method == "quadrature" else f"mc-{sampler}-{window}-N{n_samples}"
+    if transport != "unshadowed":
+        tag += f"-{transport}"
     return f"{group.scene}__{group.envmap}__{tag}__L{degree}"
 
 
-def _write_point_images(ctx, unit, n_samples, degree, image, images_dir: Path):
+def gt_image_name(group: Group, max_depth: int, main_depth: int) -> str:
+    """``<scene>__<envmap>__gt`` for the main GT; ``__gt-depth<d>`` (``-depthinf`` for -1) for the others."""
+    suffix = "" if max_depth == main_depth else f"-depth{'inf' if max_depth == -1 else max_depth}"
+    return f"{group.scene}__{group.envmap}__gt{suffix}"
+
+
+def _write_point_images(ctx, unit, n_samples, degree, image, images_dir: Path, judge: Judge):
     from ..report.images import error_heatmap, preview, write_exr, write_png
 
-    name = image_name(unit.group, unit.method, unit.window, unit.sampler, n_samples, degree)
+    name = image_name(unit.group, unit.method, unit.window, unit.sampler, n_samples, degree, unit.transport)
     write_exr(images_dir / f"{name}.exr", image)
     write_png(images_dir / f"{name}.png", preview(image, ctx.exposure))
-    write_png(images_dir / f"{name}__error.png", error_heatmap(ctx.gt.image, image, ctx.mask))
+    write_png(images_dir / f"{name}__error.png", error_heatmap(judge.gt.image, image, judge.mask))
 
 
 def write_group_images(ctx: GroupContext, images_dir: Path) -> None:
     from ..report.images import preview, write_exr, write_png
 
-    name = f"{ctx.group.scene}__{ctx.group.envmap}__gt"
-    write_exr(images_dir / f"{name}.exr", ctx.gt.image)
-    write_png(images_dir / f"{name}.png", preview(ctx.gt.image, ctx.exposure))
+    main_depth = ctx.gt.settings.max_depth
+    for depth, judge in ctx.judges.items():
+        name = gt_image_name(ctx.group, depth, main_depth)
+        write_exr(images_dir / f"{name}.exr", judge.gt.image)
+        write_png(images_dir / f"{name}.png", preview(judge.gt.image, ctx.exposure))
 
 
 # ------------------------------------------------------------------ the sweep
@@ -320,7 +402,7 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
                 rows = run_unit(ctx, unit, config, images_dir)
                 write_json_atomic(_unit_file(out, unit), {
                     "unit_id": unit.unit_id, "config_hash": config_hash, "unit": asdict(unit),
-                    "seconds": time.perf_counter() - t, "group": {**ctx.noise, "seconds": ctx.seconds},
+                    "seconds": time.perf_counter() - t, "group": ctx.info(),
                     "rows": rows,
                 })
                 bar.update(1)
@@ -334,6 +416,8 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
             raise RuntimeError(f"unit {unit.label} has no results")
         rows.extend(doc["rows"])
         groups.setdefault(unit.group.label, doc["group"])
+        for depth, noise in doc["group"].get("ground_truths", {}).items():  # PRT units add their GTs
+            groups[unit.group.label].setdefault("ground_truths", {}).setdefault(depth, noise)
     rows.sort(key=lambda r: _sort_key(r, config))
     write_csv(out / "results.csv", rows)
     seconds = time.perf_counter() - start
@@ -353,12 +437,16 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
 
 
 def _sort_key(row: dict, config: SweepConfig):
-    order = {name: i for i, name in enumerate(config.scenes)}, {name: i for i, name in enumerate(config.envmaps)}
+    from .config import TRANSPORTS
+
+    order = ({name: i for i, name in enumerate(config.all_scenes)},
+             {name: i for i, name in enumerate(config.envmaps)})
     method = 0 if row["method"] == "quadrature" else 1
     sampler = config.samplers.index(row["sampler"]) if row["sampler"] in config.samplers else -1
     windows = config.windows if row["method"] == "quadrature" else config.mc_windows
-    return (order[0][row["scene"]], order[1][row["envmap"]], method, windows.index(row["window"]), sampler,
-            row["seed"] if row["seed"] is not None else -1, row["n_samples"] or 0, row["degree"])
+    return (order[0][row["scene"]], order[1][row["envmap"]], TRANSPORTS.index(row.get("transport", "unshadowed")),
+            method, windows.index(row["window"]), sampler, row["seed"] if row["seed"] is not None else -1,
+            row["n_samples"] or 0, row["degree"])
 
 
 class _NoBar:
