@@ -24,7 +24,8 @@ map at degree 8: 3-5 ms against 26 ms for a full-map FFT):
   matrix product: for L << W it does fewer operations than a full FFT of every
   row and runs as BLAS. Rows go through in chunks of about
   :data:`CHUNK_ELEMENTS` values, so the float64, channel-major copy the product
-  needs is a small reused buffer (a 4096 x 2048 map never exists in float64).
+  needs is a small reused buffer (a 4096 x 2048 map never exists in float64);
+  small transforms run BLAS single-threaded (:data:`SINGLE_THREAD_FLOPS`).
 * The column weights are cached per (H, L), one (L + 1 - m, H) table per m,
   so the Legendre sum is L + 1 small products.
 * The band rotations are cached per (rotation, L).
@@ -35,6 +36,7 @@ rounding (tests compare against an independent Gauss product rule at 1e-12).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 
@@ -56,6 +58,28 @@ ENVMAP_TO_POLAR = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 CHUNK_ELEMENTS = 1 << 20
 # Legendre-table entries per chunk when building the column weights (8 MB).
 TABLE_ELEMENTS = 1 << 20
+# Row transforms below this many flops run BLAS on one thread (if threadpoolctl
+# is installed): on a busy 2-core machine a multi-threaded product waits for a
+# descheduled helper thread - measured 16 ms for 1024 x 512 at degree 8
+# against 5 ms on one thread - while the gain from a second thread is < 1 ms.
+SINGLE_THREAD_FLOPS = 3e8
+
+
+@functools.lru_cache(maxsize=1)
+def _blas_controller():
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # optional (the bench extra): then BLAS keeps its own threading
+        return None
+    return ThreadpoolController()
+
+
+def _blas_threads(flops: float):
+    """Context: one BLAS thread for small products (see SINGLE_THREAD_FLOPS)."""
+    controller = _blas_controller() if flops < SINGLE_THREAD_FLOPS else None
+    if controller is None:
+        return contextlib.nullcontext()
+    return controller.limit(limits=1, user_api="blas")
 
 
 def _gauss_points(height: int, degree: int) -> int:
@@ -161,11 +185,12 @@ def _row_transform(bitmap: np.ndarray, degree: int) -> np.ndarray:
     out = np.empty((height, channels, k))
     rows = max(1, min(height, CHUNK_ELEMENTS // max(1, width * channels)))
     buffer = np.empty((rows, channels, width))
-    for r0 in range(0, height, rows):
-        r1 = min(height, r0 + rows)
-        chunk = buffer[: r1 - r0]
-        chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
-        np.matmul(chunk.reshape(-1, width), table, out=out[r0:r1].reshape(-1, k))
+    with _blas_threads(2.0 * height * channels * width * k):
+        for r0 in range(0, height, rows):
+            r1 = min(height, r0 + rows)
+            chunk = buffer[: r1 - r0]
+            chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
+            np.matmul(chunk.reshape(-1, width), table, out=out[r0:r1].reshape(-1, k))
     return out
 
 
