@@ -14,7 +14,7 @@ import warnings
 
 from .errors import UserError
 
-COMMANDS = ("project", "envmaps", "render", "sweep", "report", "compare", "bench")
+COMMANDS = ("project", "envmaps", "render", "sweep", "report", "compare", "bench", "gate")
 
 
 def build_parser() -> argparse.ArgumentParser:

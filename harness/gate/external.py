@@ -1,0 +1,299 @@
+"""Bring-your-own SH coefficients: other engines' conventions, converted to ours.
+
+Our convention (``harness.conventions``): radiance coefficients
+``L_lm = int L(w) Y_lm(w) dw`` of the real, orthonormal basis without the
+Condon-Shortley phase, polar axis +Z of Mitsuba's world frame (+Y up), index
+``l (l + 1) + m``; band 1 is ``(Y_1-1, Y_10, Y_11) = c (y, z, x)``,
+``c = sqrt(3 / pi) / 2``. Lambertian shading ``albedo / pi * sum Ahat_l L_lm Y_lm(n)``.
+
+Conventions understood (checked against the engines' sources, quoted below):
+
+``ours``
+    As above; the JSON ``shbench project`` writes (its ``convention`` field
+    is :data:`harness.conventions.SH_CONVENTION`).
+
+``three.js``
+    ``SphericalHarmonics3``: 9 RGB radiance coefficients of exactly our
+    basis -- ``getBasisAt`` is ``0.282095; 0.488603 y, z, x; 1.092548 xy,
+    yz; 0.315392 (3z^2 - 1); 1.092548 xz; 0.546274 (x^2 - y^2)``, no
+    Condon-Shortley sign, constants applied at evaluation, not folded into
+    the coefficients -- but in three.js's world frame, where an
+    equirectangular map is read by ``equirectUv``:
+    ``u = atan(dir.z, dir.x) / (2 pi) + 0.5``, ``v = asin(dir.y) / pi + 0.5``
+    (``v = 1`` the image's top row). The same texel is at Mitsuba direction
+    ``d`` and three.js direction ``R d`` with ``R`` a +90 degree turn about
+    +Y (:data:`THREEJS_FROM_MITSUBA`; both frames are right-handed and +Y
+    up), so ``c_ours = rotate(c_three, R^T)``. Assumed: the probe was made
+    from the same equirect image as ``scene.environment`` (e.g. by
+    ``LightProbeGenerator.fromCubeRenderTarget`` of the cube render target
+    three.js builds from it), with no ``environmentRotation``.
+
+``filament``
+    ``cmgen --sh-shader`` output (``sh.txt`` of ``cmgen --deploy``), what
+    ``IndirectLight::Builder::irradiance(3, sh)`` takes: 1, 4 or 9 RGB values
+    ``sh_i = L^CS_i Ahat_l A_i / pi`` where ``L^CS`` are coefficients of the
+    Condon-Shortley basis (``computeShBasis``: ``Pmm = (1 - 2m) Pmm``) and
+    ``A_i`` the polynomial constants *with* the sign, ``A = (1/(2 sqrt pi),
+    -sqrt3/(2 sqrt pi), sqrt3/(2 sqrt pi), -sqrt3/(2 sqrt pi), sqrt15/(2 sqrt pi),
+    -sqrt15/(2 sqrt pi), sqrt5/(4 sqrt pi), -sqrt15/(2 sqrt pi), sqrt15/(4 sqrt pi))``
+    (``CubemapSH::preprocessSHForShader``, which also folds in the Lambert
+    1/pi). The signs cancel, so ``sh_i = L_i K_i Ahat_l / pi`` with ``K_i``
+    the positive constants of our basis, and the shader's
+    ``sum sh_i P_i(n)`` (``P = 1, y, z, x, yx, yz, 3z^2 - 1, zx, x^2 - y^2``)
+    is ``E(n) / pi``. Frame: cmgen reads the equirect at
+    ``atan2(s.x, s.z) / (2 pi) + 1/2`` (``equirectangularToCubemap``), which
+    is Mitsuba's map mirrored in x, and then mirrors the cubemap by default
+    (``mirrorCubemap``: ``N -> (-N.x, N.y, N.z)``; ``--no-mirror`` skips it),
+    so the default output is in Mitsuba's frame exactly. Odd bands above 1
+    vanish from irradiance (``Ahat_3 = 0``), so no more than 9 values can be
+    converted back. cmgen windows the SH by default (sinc^4, auto-deringing),
+    which the ``byo`` rule's allowance covers.
+
+A file is our JSON (``{"coefficients": [[r, g, b], ...], "convention": ...}``,
+with ``envmap`` naming the lighting), or a plain list of RGB triplets, or a
+flat list of 3K numbers (three.js ``sh.toArray()``); plain lists need a
+named convention.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..conventions import SH_CONVENTION, degree_of, n_coefficients, sh_lm
+from ..errors import UserError
+
+CONVENTIONS = ("ours", "three.js", "filament")
+# three.js world direction of a texel = THREEJS_FROM_MITSUBA @ its Mitsuba direction (+90 deg about +Y).
+THREEJS_FROM_MITSUBA = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+# cmgen's default output frame (equirect read mirrored, cubemap mirrored back).
+FILAMENT_FROM_MITSUBA = np.eye(3)
+ALLOWED_COUNTS = {"ours": None, "three.js": (9,), "filament": (1, 4, 9)}
+
+
+def polynomial_constants(n: int) -> np.ndarray:
+    """K_i (n,) with Y_i = K_i P_i for the polynomials P of filament's shader (n <= 9)."""
+    sp = math.sqrt(math.pi)
+    k = np.array([1 / (2 * sp), math.sqrt(3) / (2 * sp), math.sqrt(3) / (2 * sp), math.sqrt(3) / (2 * sp),
+                  math.sqrt(15) / (2 * sp), math.sqrt(15) / (2 * sp), math.sqrt(5) / (4 * sp),
+                  math.sqrt(15) / (2 * sp), math.sqrt(15) / (4 * sp)])
+    return k[:n]
+
+
+def _ahat(n: int) -> np.ndarray:
+    from ..sh.convolution import clamped_cosine_per_coefficient
+
+    return clamped_cosine_per_coefficient(degree_of(n))
+
+
+def _rotate(values: np.ndarray, matrix) -> np.ndarray:
+    from ..sh.rotation import rotate_coefficients
+
+    return rotate_coefficients(values, matrix)
+
+
+def to_ours(values, convention: str) -> np.ndarray:
+    """Coefficients (K, 3) in ``convention`` -> ours (radiance, our basis, Mitsuba world frame)."""
+    c = _check_shape(values, convention)
+    if convention == "ours":
+        return c
+    if convention == "three.js":
+        return _rotate(c, THREEJS_FROM_MITSUBA.T)
+    if convention == "filament":
+        radiance = c * (math.pi / (polynomial_constants(len(c)) * _ahat(len(c))))[:, None]
+        return _rotate(radiance, FILAMENT_FROM_MITSUBA.T)
+    raise UserError(f"unknown convention {convention!r}; choose one of {', '.join(CONVENTIONS)}")
+
+
+def from_ours(values, convention: str) -> np.ndarray:
+    """Inverse of :func:`to_ours`: our coefficients (K, 3) written in ``convention``."""
+    c = _check_shape(values, convention)
+    if convention == "ours":
+        return c
+    if convention == "three.js":
+        return _rotate(c, THREEJS_FROM_MITSUBA)
+    if convention == "filament":
+        c = _rotate(c, FILAMENT_FROM_MITSUBA)
+        return c * (polynomial_constants(len(c)) * _ahat(len(c)) / math.pi)[:, None]
+    raise UserError(f"unknown convention {convention!r}; choose one of {', '.join(CONVENTIONS)}")
+
+
+def _check_shape(values, convention: str) -> np.ndarray:
+    c = np.asarray(values, dtype=np.float64)
+    if c.ndim != 2 or c.shape[1] != 3:
+        raise UserError(f"coefficients must be RGB triplets, shape (K, 3), got shape {c.shape}")
+    try:
+        degree_of(c.shape[0])
+    except ValueError:
+        raise UserError(f"{c.shape[0]} coefficients is not (L+1)^2 for any degree L (1, 4, 9, 16, ...)") from None
+    allowed = ALLOWED_COUNTS.get(convention)
+    if allowed is not None and c.shape[0] not in allowed:
+        raise UserError(f"{convention} coefficients come as {' or '.join(map(str, allowed))} RGB triplets, "
+                        f"got {c.shape[0]}")
+    if not np.all(np.isfinite(c)):
+        raise UserError("coefficients contain NaN or infinite values")
+    return c
+
+
+@dataclass(frozen=True)
+class ExternalCoefficients:
+    """Coefficients brought to the gate, converted to ours.
+
+    Attributes
+    ----------
+    values : ndarray (K, 3) float64, our convention
+    raw : ndarray (K, 3) float64 as read
+    convention : one of :data:`CONVENTIONS`
+    lighting : harness.gate.config.Lighting the coefficients describe
+    source : the file they came from
+    """
+
+    values: np.ndarray
+    raw: np.ndarray
+    convention: str
+    lighting: object
+    source: str
+
+    @property
+    def degree(self) -> int:
+        return degree_of(self.values.shape[0])
+
+
+def _numbers(data, path) -> np.ndarray:
+    try:
+        array = np.asarray(data, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise UserError(f"{path}: coefficients must be numbers: a list of [r, g, b] triplets or a flat "
+                        "list of 3K numbers") from None
+    if array.ndim == 1:
+        if array.size % 3:
+            raise UserError(f"{path}: a flat list needs 3 numbers per coefficient, got {array.size}")
+        array = array.reshape(-1, 3)
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise UserError(f"{path}: coefficients must be [r, g, b] triplets, got an array of shape {array.shape}")
+    return array
+
+
+def load_external(path, convention: str | None = None, envmap: str | None = None) -> ExternalCoefficients:
+    """Read a coefficients file (see module docstring) and convert it to our convention.
+
+    ``envmap`` (a gate lighting name) overrides the file's ``envmap`` field;
+    one of them must say which map the coefficients were computed from.
+    """
+    from .config import _check_envmap, parse_lighting
+
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"coefficients file {path} does not exist")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise UserError(f"{path} is not a JSON file ({error})") from None
+    named = None
+    file_envmap = None
+    if isinstance(doc, dict):
+        if "coefficients" not in doc:
+            raise UserError(f"{path}: a JSON object needs a 'coefficients' list (the format `shbench project` writes)")
+        raw = _numbers(doc["coefficients"], path)
+        stated = doc.get("convention")
+        if stated == SH_CONVENTION or stated == "ours":
+            named = "ours"
+        elif stated in CONVENTIONS:
+            named = stated
+        elif stated is not None:
+            raise UserError(f"{path}: unknown convention {stated!r}; this gate reads ours "
+                            f"({SH_CONVENTION!r}), three.js or filament")
+        file_envmap = doc.get("envmap")
+    elif isinstance(doc, list):
+        raw = _numbers(doc, path)
+    else:
+        raise UserError(f"{path}: expected a JSON object or list of coefficients")
+    if convention is not None and convention not in CONVENTIONS:
+        raise UserError(f"unknown --convention {convention!r}; choose one of {', '.join(CONVENTIONS)}")
+    if named is not None and convention is not None and named != convention:
+        raise UserError(f"{path} states convention {named!r} but --convention says {convention!r}")
+    convention = convention or named
+    if convention is None:
+        raise UserError(f"{path}: a plain list of coefficients needs --convention "
+                        f"({', '.join(CONVENTIONS)})")
+    name = envmap or file_envmap
+    if not name:
+        raise UserError(f"{path}: which envmap are these coefficients of? pass --envmap NAME "
+                        "(a bundled name, a file, or NAME@WxH)")
+    lighting = _check_envmap(parse_lighting(str(name), "--envmap"), "--envmap", Path.cwd())
+    return ExternalCoefficients(to_ours(raw, convention), raw, convention, lighting, str(path))
+
+
+# --------------------------------------------------------------------------- diagnosis
+
+
+def _odd_m_negated(c):
+    sign = np.array([(-1.0) ** abs(sh_lm(i)[1]) for i in range(len(c))])
+    return c * sign[:, None]
+
+
+def _irradiance_folded(c):
+    return c / _ahat(len(c))[:, None]
+
+
+_MIRROR_X = np.diag([-1.0, 1.0, 1.0])
+_MIRROR_Z = np.diag([1.0, 1.0, -1.0])
+_SWAP_YZ = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+
+# Known mistakes, each as the repair applied to the brought coefficients.
+KNOWN_MISTAKES = (
+    ("Condon-Shortley phase (odd m negated)", _odd_m_negated),
+    ("mirrored phi (x negated)", lambda c: _rotate(c, _MIRROR_X)),
+    ("mirrored z", lambda c: _rotate(c, _MIRROR_Z)),
+    ("y and z swapped (Z-up frame)", lambda c: _rotate(c, _SWAP_YZ)),
+    ("a three.js frame (+90 deg about +Y)", lambda c: _rotate(c, THREEJS_FROM_MITSUBA.T)),
+    ("the opposite turn (-90 deg about +Y)", lambda c: _rotate(c, THREEJS_FROM_MITSUBA)),
+    ("half a turn about +Y", lambda c: _rotate(c, np.diag([-1.0, 1.0, -1.0]))),
+    ("a factor pi too large (Lambert 1/pi)", lambda c: c / math.pi),
+    ("a factor pi too small (Lambert 1/pi applied twice)", lambda c: c * math.pi),
+    ("a factor 4 pi too small (MC estimator without 4 pi)", lambda c: c * 4 * math.pi),
+    ("a factor 4 pi too large", lambda c: c / (4 * math.pi)),
+    ("irradiance coefficients (Ahat_l folded in)", _irradiance_folded),
+)
+
+
+def diagnose(values, exact) -> list[tuple[str, float]]:
+    """[(mistake, relative coefficient difference after repairing it)], best first; "as given" included.
+
+    ``values`` are the brought coefficients converted to ours, ``exact`` our
+    quadrature of the same lighting at the same degree.
+    """
+    values, exact = np.asarray(values, float), np.asarray(exact, float)
+    norm = float(np.linalg.norm(exact))
+
+    def distance(c):
+        return float(np.linalg.norm(c - exact)) / norm if norm > 0 else math.inf
+
+    results = [("as given", distance(values))]
+    for name, repair in KNOWN_MISTAKES:
+        try:
+            results.append((name, distance(repair(values))))
+        except ValueError:  # e.g. a reflection of a 1-coefficient set
+            continue
+    return sorted(results, key=lambda r: r[1])
+
+
+def diagnosis_text(values, exact, *, threshold: float = 0.05) -> str:
+    """One sentence naming the likely mistake, or "" when the coefficients match or nothing explains them."""
+    results = diagnose(values, exact)
+    given = dict(results)["as given"]
+    best_name, best = results[0]
+    if given < threshold or best_name == "as given":
+        return f"coefficients differ from the exact projection by {given:.3g} (relative)"
+    if best < 0.5 * given:
+        return (f"coefficients differ from the exact projection by {given:.3g}; repairing {best_name} "
+                f"brings that to {best:.3g}")
+    return f"coefficients differ from the exact projection by {given:.3g}; no known convention mistake explains it"
+
+
+def n_for_degree(degree: int) -> int:
+    return n_coefficients(degree)
