@@ -1,0 +1,70 @@
+"""A tiny gate configuration for the tests: one 24 x 24 sphere under a 64 x 32 map, seconds a run.
+
+The accuracy limits are derived from a clean run exactly as configs/gate.toml's
+are (:func:`harness.gate.derive.accuracy_limit`), so every test judges against
+limits made the documented way.
+"""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+TINY_TOML = textwrap.dedent("""\
+    name = "tiny"
+    false_alarm_rate = 0.001
+
+    [ground_truth]
+    spp = 1024
+    resolution = 24
+    subpixel = 2
+    variant = "llvm_ad_rgb"
+
+    [validation]
+    cases = [{{ scene = "sphere", envmap = "city@64x32" }}]
+
+    [accuracy]
+    scenes = ["sphere"]
+    envmaps = ["city@64x32"]
+    degrees = [1, 2]
+    max_degree = 2
+
+    [accuracy.limits.sphere]
+    "city@64x32" = {{ 1 = {l1}, 2 = {l2} }}
+
+    [curves]
+    monotone_scenes = ["sphere"]
+    mc_envmaps = ["synthetic:gradient-sky"]
+    mc_degree = 2
+    mc_seeds = 16
+    uniform_samples = [100, 1000, 10000]
+    samplers = ["stratified"]
+    sampler_samples = 1000
+
+    [regression]
+    enabled = {regression}
+    baseline = "baseline.json"
+
+    [byo]
+    scenes = ["sphere"]
+    allowance = 0.02
+    """)
+
+
+def write_tiny(folder: Path, *, l1: float = 1.0, l2: float = 1.0, regression: bool = True, extra: str = "") -> Path:
+    path = Path(folder) / "tiny.toml"
+    path.write_text(TINY_TOML.format(l1=l1, l2=l2, regression=str(regression).lower()) + extra)
+    return path
+
+
+def make_tiny(folder: Path) -> Path:
+    """A tiny config with derived accuracy limits and a baseline beside it; returns the config path."""
+    from harness.gate import load_config, run_gate
+    from harness.gate.derive import accuracy_limit
+
+    clean = run_gate(load_config(write_tiny(folder, regression=False)))
+    (q,) = clean.measurements.quadrature
+    path = write_tiny(folder, l1=accuracy_limit(q.errors[1]), l2=accuracy_limit(q.errors[2]))
+    result = run_gate(load_config(path), update_baseline=True)
+    assert result.exit_code == 0, result.table()
+    return path
