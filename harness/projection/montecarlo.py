@@ -144,7 +144,9 @@ def _unit_square(sampler: str, n: int, rng):
     give the same samples.
     """
     if sampler == "uniform":
-        return rng.random((n, 2))
+        out = _aligned_empty((n, 2), np.float64)
+        rng.random(out=out)  # the same stream as rng.random((n, 2)), straight into aligned memory
+        return out
     if sampler == "stratified":
         m = int(math.isqrt(n))
         jitter = rng.random((m * m, 2))
@@ -162,17 +164,25 @@ def _unit_square(sampler: str, n: int, rng):
     raise ValueError(f"sampler {sampler!r} does not map the unit square uniformly")
 
 
+def _aligned_empty(shape, dtype, alignment: int = 64) -> np.ndarray:
+    """An uninitialised C-contiguous array whose data starts on an ``alignment``-byte boundary."""
+    size = int(np.prod(shape))
+    itemsize = np.dtype(dtype).itemsize
+    raw = np.empty(size + alignment // itemsize, dtype=dtype)
+    offset = (-raw.ctypes.data % alignment) // itemsize
+    return raw[offset:offset + size].reshape(shape)
+
+
 def _aligned(values, dtype, alignment: int = 64) -> np.ndarray:
-    """A C-contiguous copy of ``values`` whose data starts on an ``alignment``-byte boundary.
+    """``values`` as a C-contiguous, ``alignment``-byte aligned array (copied unless it already is).
 
     Dr.Jit maps numpy memory without copying and specialises kernels on whether
     it is aligned; always-aligned inputs keep the frozen kernel to one recording.
     """
     values = np.asarray(values)
-    itemsize = np.dtype(dtype).itemsize
-    raw = np.empty(values.size + alignment // itemsize, dtype=dtype)
-    offset = (-raw.ctypes.data % alignment) // itemsize
-    out = raw[offset:offset + values.size].reshape(values.shape)
+    if (values.dtype == dtype and values.flags.c_contiguous and values.ctypes.data % alignment == 0):
+        return values
+    out = _aligned_empty(values.shape, dtype, alignment)
     out[...] = values
     return out
 
@@ -248,8 +258,8 @@ def _segment_kernel(kind: str, degree: int, height: int, width: int, unroll: int
                     samples: tuple, k0, end, zero, data, rotation) -> list:
     """Per-segment float64 sums (K * 3 Float64 of width S) of L Y / p; pure Dr.Jit.
 
-    ``kind`` is ``"sphere"`` (``samples`` = unit-square u1, u2 Float64, mapped
-    uniformly, p = 1/(4 pi)) or ``"directions"`` (``samples`` = x, y, z, 1/p
+    ``kind`` is ``"sphere"`` (``samples`` = one Float64 of interleaved
+    unit-square pairs u1, u2, mapped uniformly, p = 1/(4 pi)) or ``"directions"`` (``samples`` = x, y, z, 1/p
     Floats). Lane s sums samples ``k0[s] .. end[s]``; ``zero`` (S,) starts the
     sums. Every array the kernel reads is an argument, so
     :func:`_frozen_segment_kernel` can replay it.
@@ -261,11 +271,12 @@ def _segment_kernel(kind: str, degree: int, height: int, width: int, unroll: int
     m = backend.array_types()
     arrays = (data, rotation)
     if kind == "sphere":
-        u1, u2 = samples
+        (u,) = samples  # interleaved (u1, u2) pairs, as numpy draws them
         inv_pdf = 4.0 * math.pi
 
         def sample(k, active):
-            return _sphere_dr(m, dr.gather(m.Float64, u1, k, active), dr.gather(m.Float64, u2, k, active)), inv_pdf
+            return _sphere_dr(m, dr.gather(m.Float64, u, 2 * k, active),
+                              dr.gather(m.Float64, u, 2 * k + 1, active)), inv_pdf
     else:
         dx, dy, dz, w = samples
 
@@ -332,7 +343,7 @@ def _segment_sums(env, degree, boundaries, n, *, unit_square=None, directions=No
     if unit_square is not None:
         u = np.asarray(unit_square, dtype=np.float64)
         kind = "sphere"
-        samples = tuple(m.Float64(_aligned(u[:, i], np.float64)) for i in range(2))
+        samples = (m.Float64(_aligned(u, np.float64).reshape(-1)),)  # read in place
     else:
         kind = "directions"
         d = np.asarray(directions, dtype=np.float32)
