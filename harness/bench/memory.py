@@ -12,8 +12,10 @@ reports both.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 LIMIT_BYTES = 2 * 1024**3
 
@@ -65,7 +67,10 @@ def projection_memory(height: int = 2048, width: int = 4096, degree: int = 16, *
     """
     code = ("import json, sys; from harness.bench.memory import _child; "
             f"print(json.dumps(_child({int(height)}, {int(width)}, {int(degree)})))")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout_s)
+    # the child imports this very harness, installed or not
+    root = str(Path(__file__).resolve().parents[2])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout_s, env=env)
     if done.returncode != 0:
         return {"height": height, "width": width, "degree": degree, "ok": False,
                 "error": done.stderr.strip().splitlines()[-1] if done.stderr.strip() else f"exit {done.returncode}"}
