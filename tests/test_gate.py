@@ -50,8 +50,10 @@ def test_reports_are_written(tiny_run):
     group = doc["measurements"]["groups"]["sphere/city@64x32"]
     assert group["n_pixels"] > 200 and group["gt_noise_rel_rmse"] > 0
     md = (tiny_run.output / "gate.md").read_text()
-    assert md.startswith("# shbench gate: tiny") and "**PASS:" in md
+    assert md.startswith("# shbench gate (tiny)") and "**PASS:" in md
     assert "| rule | subject | measured | limit | status |" in md
+    rows = [line for line in md.splitlines() if line.startswith("| validation")]
+    assert rows and all(line.replace("\\|", "").count("|") == 6 for line in rows)  # |z| escaped in cells
 
 
 def test_limits_are_derived_as_documented(tiny, tiny_run):

@@ -15,6 +15,9 @@ down to W x H texels (W and H must divide the map's size). A small map is a
 lighting of its own -- Mitsuba and the harness both see exactly its bitmap --
 and it is where texel-convention mistakes are visible (a (j + 0.5)/H row
 shift is 1.4 % of the integral on 64 x 32, invisible on 1024 x 512).
+
+A validation case may add ``rotation_axis`` / ``rotation_degrees``: the
+environment rotation of that case (it replaces the scene file's own).
 """
 
 from __future__ import annotations

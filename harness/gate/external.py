@@ -64,7 +64,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..conventions import SH_CONVENTION, degree_of, n_coefficients, sh_lm
+from ..conventions import SH_CONVENTION, degree_of, sh_lm
 from ..errors import UserError
 
 CONVENTIONS = ("ours", "three.js", "filament")
@@ -293,7 +293,3 @@ def diagnosis_text(values, exact, *, threshold: float = 0.05) -> str:
         return (f"coefficients differ from the exact projection by {given:.3g}; repairing {best_name} "
                 f"brings that to {best:.3g}")
     return f"coefficients differ from the exact projection by {given:.3g}; no known convention mistake explains it"
-
-
-def n_for_degree(degree: int) -> int:
-    return n_coefficients(degree)

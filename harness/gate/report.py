@@ -42,6 +42,10 @@ def table(checks, *, only_problems: bool = False) -> str:
     return "\n".join(out)
 
 
+def _cell(text) -> str:
+    return str(text).replace("|", "\\|").replace("<=", "≤")
+
+
 def markdown(checks, *, title: str, context: dict) -> str:
     """``gate.md``: verdict, the problems with their details, then every check."""
     lines = [f"# {title}", "", f"**{verdict(checks)}**", ""]
@@ -52,13 +56,13 @@ def markdown(checks, *, title: str, context: dict) -> str:
     if problems:
         lines += ["## Failed and unresolved", "", "| rule | subject | measured | limit | status | detail |",
                   "|---|---|---|---|---|---|"]
-        lines += [f"| {c.rule} | {c.subject} | {_measured(c.measured)} | {c.limit} | {_MARK[c.status]} | "
-                  f"{c.detail} |" for c in problems]
+        lines += ["| " + " | ".join(_cell(x) for x in (c.rule, c.subject, _measured(c.measured), c.limit,
+                                                      _MARK[c.status], c.detail)) + " |" for c in problems]
         lines.append("")
     lines += ["## All checks", "", "| rule | subject | measured | limit | status |", "|---|---|---|---|---|"]
-    lines += [f"| {c.rule} | {c.subject} | {_measured(c.measured)} | {c.limit} | {_MARK[c.status]} |"
-              for c in checks]
-    return "\n".join(lines).replace("<=", "≤") + "\n"
+    lines += ["| " + " | ".join(_cell(x) for x in (c.rule, c.subject, _measured(c.measured), c.limit,
+                                                  _MARK[c.status])) + " |" for c in checks]
+    return "\n".join(lines) + "\n"
 
 
 def document(checks, *, exit_code: int, **sections) -> dict:

@@ -108,7 +108,8 @@ def count_tests(config, measurements, baseline_metrics: int = 0) -> int:
     for q in measurements.quadrature:
         if q.group.scene.label in monotone:
             n += len(q.degrees) - 1
-    n += len(config.curves.mc_envmaps) * (1 + len(config.curves.samplers))
+    measured_mc = {p.lighting for p in measurements.monte_carlo}
+    n += len(measured_mc) * (1 + len(config.curves.samplers))
     return n + baseline_metrics
 
 

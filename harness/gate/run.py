@@ -72,7 +72,16 @@ def provenance(config: GateConfig) -> dict:
             "drjit": dr.__version__, "llvm": ".".join(map(str, dr.detail.llvm_version())),
             "variant": backend.ensure_variant(), "python": sys.version.split()[0],
             "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count()},
-            "config_source": config.source, "config_hash": config.config_hash()}
+            "config_source": _relative(config.source), "config_hash": config.config_hash()}
+
+
+def _relative(path: str) -> str:
+    """``path`` relative to the repository when it is inside it (machine-independent provenance)."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        return str(Path(path).resolve().relative_to(root))
+    except ValueError:
+        return path
 
 
 def _measurement_doc(m: Measurements) -> dict:
@@ -190,7 +199,7 @@ def run_gate(config: GateConfig, *, output=None, baseline=None, update_baseline:
     if output is not None:
         out = Path(output)
         maps = _write_error_maps(result, out)
-        context = {"config": f"{config.source} ({config.config_hash()})", "k (Sidak)": f"{k:.3f}",
+        context = {"config": f"{_relative(config.source)} ({config.config_hash()})", "k (Sidak)": f"{k:.3f}",
                    "false alarm rate": f"{config.false_alarm_rate:g}",
                    "ground truth": f"{config.ground_truth.spp} spp, {config.ground_truth.resolution} px, "
                                    f"{config.ground_truth.sampler}",
@@ -207,7 +216,7 @@ def run_gate(config: GateConfig, *, output=None, baseline=None, update_baseline:
                               baseline={"path": str(baseline_path) if baseline_path else None,
                                         "updated": written is not None, "checked": stored is not None})
         write_json_atomic(out / "gate.json", _finite(doc))
-        write_text_atomic(out / "gate.md", report.markdown(checks, title=f"shbench gate: {config.name}",
+        write_text_atomic(out / "gate.md", report.markdown(checks, title=f"shbench gate ({config.name})",
                                                            context=context))
         result.output = out
     return result
