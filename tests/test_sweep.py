@@ -156,6 +156,72 @@ def test_compare_shows_a_change(tiny, tmp_path, capsys):
     assert "1 worse, 0 better" in capsys.readouterr().out
 
 
+# ------------------------------------------------------------ transport axis
+PRT = dict(name="prt", envmaps=("studio",), scenes=("sphere",), degrees=(0, 1, 2, 4), samplers=("uniform",),
+           samples=(100,), seeds=(0,), windows=("none", "hann"), ground_truth=GroundTruthConfig(spp=64, resolution=32),
+           image_degrees=(4,), prt_scenes=("torus-knot",), prt_rays=16)
+
+
+@pytest.fixture(scope="module")
+def prt_sweep(tmp_path_factory):
+    return run_sweep(SweepConfig(**PRT), tmp_path_factory.mktemp("prt"), progress=False)
+
+
+def test_prt_rows_have_a_transport_and_their_own_ground_truth(prt_sweep):
+    rows = read_csv(prt_sweep.output / "results.csv")
+    keys = {tuple(r[c] for c in IDENTITY) for r in rows}
+    assert len(keys) == len(rows)
+    knot = [r for r in rows if r["scene"] == "torus-knot"]
+    # a PRT-only scene is swept with the PRT sources only (quadrature, no window), every transport
+    assert {(r["method"], r["window"], r["transport"]) for r in knot} == {
+        ("quadrature", "none", t) for t in ("unshadowed", "shadowed", "interreflected")}
+    assert len(knot) == 3 * len(PRT["degrees"])
+    depth = {"unshadowed": 2, "shadowed": 2, "interreflected": -1}
+    for r in knot:
+        assert r["gt_max_depth"] == depth[r["transport"]]
+        assert (r["transfer_noise_rel_rmse"] is None) == (r["transport"] == "unshadowed")
+        assert r["ssim"] is None or r["transport"] == "unshadowed"  # no FLIP x3 for PRT
+    assert {r["transport"] for r in rows if r["scene"] == "sphere"} == {"unshadowed"}
+    err = {(r["transport"], r["degree"]): r["rel_rmse_debiased"] for r in knot}
+    assert err[("shadowed", 4)] < 0.7 * err[("unshadowed", 4)]  # the shadows unshadowed SH cannot have
+    # rows sorted: scene, envmap, transport, ...
+    order = [(r["scene"], r["transport"]) for r in rows if r["scene"] == "torus-knot"]
+    assert order == sorted(order, key=lambda x: ("unshadowed", "shadowed", "interreflected").index(x[1]))
+
+
+def test_prt_groups_record_both_ground_truths_and_the_transfers(prt_sweep):
+    import json
+
+    doc = json.loads((prt_sweep.output / "results.json").read_text())
+    group = doc["groups"]["torus-knot / studio"]
+    assert set(group["ground_truths"]) == {"2", "-1"}
+    assert set(group["transfers"]) == {"shadowed", "interreflected"}
+    assert group["transfers"]["interreflected"]["matching_max_depth"] == -1
+    names = {p.name for p in (prt_sweep.output / "images").iterdir()}
+    assert {"torus-knot__studio__gt.png", "torus-knot__studio__gt-depthinf.png",
+            "torus-knot__studio__q-none-shadowed__L4.png",
+            "torus-knot__studio__q-none-interreflected__L4__error.png"} <= names
+
+
+def test_report_shows_the_transport_comparison(prt_sweep):
+    page = (prt_sweep.output / "report.html").read_text()
+    assert "Shadowed and interreflected PRT" in page
+    assert "unshadowed SH, shadowed PRT and interreflected PRT" in page  # the plot's caption
+    assert "torus-knot, degree 4: rows = envmaps" in page  # the image grid
+    summary = (prt_sweep.output / "summary.md").read_text()
+    assert "| torus-knot | studio | interreflected | -1 |" in summary
+
+
+def test_results_without_a_transport_column_read_as_unshadowed(tiny, tmp_path):
+    text = (tiny.output / "results.csv").read_text().splitlines()
+    header = text[0].split(",")
+    col = header.index("transport")
+    old = [",".join(c for i, c in enumerate(line.split(",")) if i != col) for line in text]
+    (tmp_path / "results.csv").write_text("\n".join(old) + "\n")
+    rows = read_csv(tmp_path / "results.csv")
+    assert rows and all(r["transport"] == "unshadowed" for r in rows)
+
+
 # ------------------------------------------------------------- configuration
 def test_default_config_is_the_issue_default():
     c = load_config()
@@ -163,6 +229,10 @@ def test_default_config_is_the_issue_default():
     assert c.scenes[:2] == ("sphere", "torus") and c.degrees == tuple(range(9))
     assert c.quadrature and set(c.samplers) == {"uniform", "stratified", "sobol", "importance"}
     assert c.samples == (100, 1000, 10_000, 100_000) and len(c.seeds) == 8
+    assert set(c.windows) == {"none", "hann", "lanczos", "laplacian", "auto"}
+    # the PRT comparison on the strongly non-convex scene
+    assert c.prt_scenes == ("torus-knot",) and c.prt_transports == ("shadowed", "interreflected")
+    assert c.prt_bounces == -1 and c.gt_max_depth("interreflected") == -1 and c.gt_max_depth("shadowed") == 2
 
 
 @pytest.mark.parametrize("doc,message", [
@@ -178,6 +248,12 @@ def test_default_config_is_the_issue_default():
     ({"ground_truth": {"fov": 3}}, "unknown key ground_truth.'fov'"),
     ({"report": {"perceptual": "some"}}, "report.perceptual must be one of"),
     ({"quadrature": {"windows": ["box"]}}, "unknown quadrature.window 'box'"),
+    ({"prt": {"scenes": ["torus-knot"], "rays": 15}}, "prt.rays must be an even integer"),
+    ({"prt": {"scenes": ["torus-knot"], "bounces": 0}}, "prt.bounces must be -1"),
+    ({"prt": {"scenes": ["torus-knot"], "transports": ["ambient"]}}, "unknown prt.transport 'ambient'"),
+    ({"prt": {"scenes": ["torus-knot"], "envmaps": ["nowhere"]}}, "unknown prt.envmap 'nowhere'"),
+    ({"prt": {"scenes": ["torus-knot"], "windows": ["hann"]}}, "selects no coefficient source"),
+    ({"prt": {"ray": 16}}, "unknown key prt.'ray'"),
 ])
 def test_bad_config_values(doc, message):
     with pytest.raises(UserError, match=message):

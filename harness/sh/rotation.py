@@ -7,7 +7,19 @@ by projection, ``A^l_{mm'} = int Y_lm(Q x) Y_lm'(x) dx``, on a Gauss-Legendre
 <= 2L exactly, so A is exact to float64 rounding.
 
 If a lighting function f has coefficients c, the rotated lighting
-``f_R(w) = f(R^-1 w)`` has coefficients ``rotate_coefficients(c, R)``.
+``f_R(w) = f(R^-1 w)`` has coefficients ``rotate_coefficients(c, R)``: the
+environment rotated by an emitter ``to_world`` R. Because the transfer of
+diffuse PRT lives in the world frame, rotating the lighting is this one
+block-diagonal product on the coefficients; the transfer is never recomputed
+(``Transfer.shade(c, rotation=R)``).
+
+Why projection rather than a recurrence (Ivanic-Ruedenberg) or Wigner-D
+angles: it is exact for any degree by construction (the product of two band-l
+functions is a polynomial of degree 2l, integrated exactly by (L+1)
+Gauss-Legendre nodes in z times 2L+2 uniform angles in phi), needs no Euler
+angles (no gimbal cases), handles reflections, and costs two basis
+evaluations on (L+1)(2L+2) points: ~1 ms at degree 8. ``rotation_matrix``
+is the one of :mod:`harness.conventions`.
 """
 
 from __future__ import annotations
@@ -16,8 +28,10 @@ import functools
 
 import numpy as np
 
-from ..conventions import degree_of, n_coefficients
+from ..conventions import degree_of, n_coefficients, rotation_matrix
 from .basis import sh_basis
+
+__all__ = ["apply_band_matrices", "band_matrices", "full_matrix", "rotate_coefficients", "rotation_matrix"]
 
 
 @functools.lru_cache(maxsize=8)
@@ -74,21 +88,3 @@ def full_matrix(rotation, degree: int) -> np.ndarray:
         s = slice(l * l, (l + 1) ** 2)
         out[s, s] = block
     return out
-
-
-def rotation_matrix(axis, angle_degrees: float) -> np.ndarray:
-    """Right-handed rotation about ``axis`` (normalised here) by an angle in degrees."""
-    a = np.asarray(axis, dtype=np.float64)
-    norm = np.linalg.norm(a)
-    if norm == 0:
-        raise ValueError("rotation axis must be non-zero")
-    x, y, z = a / norm
-    t = np.radians(angle_degrees)
-    c, s, C = np.cos(t), np.sin(t), 1 - np.cos(t)
-    return np.array(
-        [
-            [c + x * x * C, x * y * C - z * s, x * z * C + y * s],
-            [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
-            [z * x * C - y * s, z * y * C + x * s, c + z * z * C],
-        ]
-    )

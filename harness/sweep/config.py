@@ -30,6 +30,8 @@ Example (``configs/default-sweep.toml``)::
     scenes = ["torus-knot"]        # scenes shaded by shadowed / interreflected PRT as well
     envmaps = ["city", "studio"]   # default: every envmap of the sweep
     transports = ["shadowed", "interreflected"]
+    methods = ["quadrature"]       # coefficient sources shaded with PRT too (add "mc" for MC points)
+    windows = ["none"]             # ... and their windows
     rays = 256                     # paths per G-buffer sample (even: two independent halves)
     bounces = -1                   # interreflection bounces; -1 = unlimited (GT max_depth = -1)
     seed = 0
@@ -39,12 +41,16 @@ Example (``configs/default-sweep.toml``)::
     perceptual = "quadrature"      # which points get SSIM/FLIP
 
 Transport axis. Every point has a ``transport``: ``unshadowed`` (classic SH
-irradiance, judged against the GT of ``ground_truth.max_depth``), and, for
-the (scene, envmap) groups of ``[prt]``, ``shadowed`` (judged against the GT
-of ``max_depth = 2``) and ``interreflected`` (``max_depth = bounces + 2``, or
--1 for unlimited bounces). A PRT scene that is not in ``scenes`` gets groups
-for the PRT envmaps only. The transfer vectors depend on the scene alone: one
-estimate (cached on disk) serves every envmap.
+irradiance, judged against the GT of ``ground_truth.max_depth``), and, in the
+(scene, envmap) groups of ``[prt]`` for the coefficient sources of
+``prt.methods`` x ``prt.windows``, ``shadowed`` (judged against the GT of
+``max_depth = 2``) and ``interreflected`` (``max_depth = bounces + 2``, or -1
+for unlimited bounces). A PRT scene that is not in ``scenes`` is swept with
+the PRT envmaps and sources only (every transport, unshadowed included, so the
+comparison is complete). The transfer vectors depend on the scene alone: one
+estimate (cached on disk) serves every envmap. PRT points get SSIM/FLIP only
+with ``report.perceptual = "all"`` (FLIP costs 0.2-2 s a point on 64^2 HDR
+images).
 
 Every key is checked: an unknown key, a wrong type or an out-of-range value is
 a :class:`UserError` naming the key and the file (and the line for TOML syntax).
@@ -105,6 +111,8 @@ class SweepConfig:
     prt_scenes : scenes that are also shaded with PRT (the transport axis).
     prt_envmaps : envmaps of the PRT groups (empty: all ``envmaps``).
     prt_transports : subset of {"shadowed", "interreflected"}.
+    prt_methods : coefficient sources shaded with PRT: subset of {"quadrature", "mc"}.
+    prt_windows : windows of those sources shaded with PRT.
     prt_rays : paths per G-buffer sample of the transfer estimate (even).
     prt_bounces : interreflection bounces (>= 1, or -1 = unlimited).
     prt_seed : seed of the transfer estimate.
@@ -126,6 +134,8 @@ class SweepConfig:
     prt_scenes: tuple[str, ...] = ()
     prt_envmaps: tuple[str, ...] = ()
     prt_transports: tuple[str, ...] = PRT_TRANSPORTS
+    prt_methods: tuple[str, ...] = ("quadrature",)
+    prt_windows: tuple[str, ...] = ("none",)
     prt_rays: int = 256
     prt_bounces: int = -1
     prt_seed: int = 0
@@ -146,11 +156,20 @@ class SweepConfig:
         """The envmaps ``scene`` is swept with."""
         return self.envmaps if scene in self.scenes else (self.prt_envmaps or self.envmaps)
 
-    def transports_of(self, scene: str, envmap: str) -> tuple[str, ...]:
-        """("unshadowed",) plus the PRT transports where (scene, envmap) is a PRT group."""
-        if scene in self.prt_scenes and envmap in (self.prt_envmaps or self.envmaps):
+    def is_prt_group(self, scene: str, envmap: str) -> bool:
+        return scene in self.prt_scenes and envmap in (self.prt_envmaps or self.envmaps)
+
+    def transports_of(self, scene: str, envmap: str, method: str | None = None,
+                      window: str | None = None) -> tuple[str, ...]:
+        """Transports of a group (every one any of its units uses), or of one (method, window) source of it.
+
+        ``()`` for a source a PRT-only scene does not sweep.
+        """
+        prt = self.is_prt_group(scene, envmap) and (method is None or (
+            method in self.prt_methods and window in self.prt_windows))
+        if prt:
             return ("unshadowed",) + self.prt_transports
-        return ("unshadowed",)
+        return ("unshadowed",) if scene in self.scenes else ()
 
     def gt_max_depth(self, transport: str) -> int:
         """``max_depth`` of the ground truth a point of ``transport`` is judged against."""
@@ -241,6 +260,15 @@ def validate(c: SweepConfig) -> None:
     object.__setattr__(c, "prt_transports", tuple(t for t in PRT_TRANSPORTS if t in transports))
     if c.prt_scenes and not c.prt_transports:
         raise UserError("prt.transports must list shadowed and/or interreflected when prt.scenes is set")
+    object.__setattr__(c, "prt_methods", _names(c.prt_methods, "prt.methods", ("quadrature", "mc")))
+    object.__setattr__(c, "prt_windows", _names(c.prt_windows, "prt.windows", sh_windows.WINDOW_NAMES))
+    if c.prt_scenes:
+        sources = ([w for w in c.windows if w in c.prt_windows] if c.quadrature and "quadrature" in c.prt_methods
+                   else []) + ([w for w in c.mc_windows if w in c.prt_windows] if c.samplers and "mc" in c.prt_methods
+                               else [])
+        if not sources:
+            raise UserError("prt.methods x prt.windows selects no coefficient source of the sweep: list a method "
+                            "that is enabled and a window of it (e.g. methods = [\"quadrature\"], windows = [\"none\"])")
     if isinstance(c.prt_rays, bool) or not isinstance(c.prt_rays, int) or c.prt_rays < 2 or c.prt_rays % 2:
         raise UserError(f"prt.rays must be an even integer >= 2 (two independent halves), got {c.prt_rays!r}")
     if isinstance(c.prt_bounces, bool) or not isinstance(c.prt_bounces, int) or not (
@@ -253,7 +281,7 @@ def validate(c: SweepConfig) -> None:
 _TOP_KEYS = {"name", "envmaps", "scenes", "degrees", "seeds", "quadrature", "mc", "ground_truth", "prt", "report"}
 _TABLE_KEYS = {
     "quadrature": {"enabled", "windows"},
-    "prt": {"scenes", "envmaps", "transports", "rays", "bounces", "seed"},
+    "prt": {"scenes", "envmaps", "transports", "methods", "windows", "rays", "bounces", "seed"},
     "mc": {"samplers", "samples", "windows"},
     "ground_truth": {f.name for f in fields(GroundTruthConfig)},
     "report": {"image_degrees", "perceptual"},
@@ -297,7 +325,7 @@ def from_dict(doc: dict, source: str = "config") -> SweepConfig:
         kwargs["samples"] = mc["samples"]
     if "ground_truth" in doc:
         kwargs["ground_truth"] = GroundTruthConfig(**doc["ground_truth"])
-    for key in ("scenes", "envmaps", "transports", "rays", "bounces", "seed"):
+    for key in ("scenes", "envmaps", "transports", "methods", "windows", "rays", "bounces", "seed"):
         if key in doc.get("prt", {}):
             kwargs[f"prt_{key}"] = doc["prt"][key]
     for key in ("image_degrees", "perceptual"):

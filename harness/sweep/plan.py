@@ -63,13 +63,12 @@ def plan(config: SweepConfig) -> list[Unit]:
     for scene in config.all_scenes:
         for envmap in config.envmaps_of(scene):
             group = Group(scene, envmap)
-            transports = config.transports_of(scene, envmap)
             if config.quadrature:
-                units += [Unit(group, "quadrature", window, transport=t)
-                          for window in config.windows for t in transports]
+                units += [Unit(group, "quadrature", window, transport=t) for window in config.windows
+                          for t in config.transports_of(scene, envmap, "quadrature", window)]
             for sampler in config.samplers:
-                units += [Unit(group, "mc", window, sampler, seed, t)
-                          for window in config.mc_windows for seed in config.seeds for t in transports]
+                units += [Unit(group, "mc", window, sampler, seed, t) for window in config.mc_windows
+                          for seed in config.seeds for t in config.transports_of(scene, envmap, "mc", window)]
     return units
 
 

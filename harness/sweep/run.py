@@ -205,7 +205,7 @@ def _wants_perceptual(unit: Unit, config: SweepConfig) -> bool:
     mode = config.perceptual
     if mode == "all":
         return True
-    if mode == "none":
+    if mode == "none" or unit.transport != "unshadowed":  # FLIP is most of a sweep's time: not x3 for PRT
         return False
     if unit.method == "quadrature":
         return True
