@@ -257,9 +257,9 @@ def test_cmgen_default_window_is_within_the_allowance(tiny, tmp_path, exact):
 
 
 @pytest.mark.parametrize("mistake, values, named", [
-    ("three.js coefficients read as ours", lambda c: from_ours(c, "three.js"), "three.js frame"),
+    ("three.js coefficients read as ours", lambda c: from_ours(c, "three.js"), "three.js-frame coefficients"),
     ("Condon-Shortley sign", lambda c: c * np.array([1, -1, 1, -1, 1, -1, 1, -1, 1.0])[:, None], "Condon-Shortley"),
-    ("forgotten 4 pi", lambda c: c / (4 * math.pi), "4 pi too small"),
+    ("forgotten 4 pi", lambda c: c / (4 * math.pi), "without its 4 pi"),
     ("mirrored phi", lambda c: to_ours(from_ours(c, "ours") * np.array([1, 1, 1, -1, -1, 1, 1, -1, 1.0])[:, None],
                                        "ours"), "mirrored phi"),
 ])
@@ -273,8 +273,9 @@ def test_convention_mistakes_fail_and_are_named(tiny, tmp_path, exact, mistake, 
 
 def test_diagnose_ranks_the_repair_first(exact):
     flipped = exact * np.array([1, -1, 1, -1, 1, -1, 1, -1, 1.0])[:, None]
-    best, distance = diagnose(flipped, exact)[0]
-    assert best.startswith("Condon-Shortley") and distance < 1e-12
+    repair, mistake, distance = diagnose(flipped, exact)[0]
+    assert repair == "negating odd m" and "Condon-Shortley" in mistake and distance < 1e-12
+    assert diagnose(exact, exact)[0][0] == "nothing"
 
 
 def test_byo_cli(tiny, tmp_path, exact, capsys):
@@ -288,3 +289,23 @@ def test_byo_cli(tiny, tmp_path, exact, capsys):
     assert main(args + ["--convention", "three.js", "--update-baseline"]) == 2
     assert "cannot be combined" in capsys.readouterr().err
     assert main(["gate", "--config", str(tiny), "--convention", "ours", "--quiet"]) == 2
+
+
+def test_byo_validates_only_convex_scenes(tiny, tmp_path, exact):
+    """Brute force is unshadowed: it proves the harness only where the config's validation cases say convex."""
+    path = tmp_path / "two.toml"
+    path.write_text(tiny.read_text().replace('scenes = ["sphere"]\nallowance', 'scenes = ["sphere", "torus"]\nallowance'))
+    coefficients = tmp_path / "c.json"
+    coefficients.write_text(json.dumps(exact.tolist()))
+    result = run_gate(load_config(path), external=load_external(coefficients, "ours", "city@64x32"))
+    assert [c.subject for c in result.checks if c.rule == "validation"] == ["sphere/city@64x32"]
+    assert [c.subject for c in result.checks if c.rule == "byo"] == ["sphere/city@64x32 L2", "torus/city@64x32 L2"]
+    assert result.exit_code == 0, result.table()
+
+
+def test_validation_map_is_small(variant):
+    from harness.gate.config import parse_lighting
+    from harness.gate.measure import validation_lighting
+
+    assert validation_lighting(parse_lighting("city", "t")).size == (256, 128)
+    assert validation_lighting(parse_lighting("city@64x32", "t")).size == (64, 32)

@@ -244,25 +244,28 @@ _MIRROR_X = np.diag([-1.0, 1.0, 1.0])
 _MIRROR_Z = np.diag([1.0, 1.0, -1.0])
 _SWAP_YZ = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
 
-# Known mistakes, each as the repair applied to the brought coefficients.
+# Known mistakes: (the repair applied to the brought coefficients, the mistake it undoes).
 KNOWN_MISTAKES = (
-    ("Condon-Shortley phase (odd m negated)", _odd_m_negated),
-    ("mirrored phi (x negated)", lambda c: _rotate(c, _MIRROR_X)),
-    ("mirrored z", lambda c: _rotate(c, _MIRROR_Z)),
-    ("y and z swapped (Z-up frame)", lambda c: _rotate(c, _SWAP_YZ)),
-    ("a three.js frame (+90 deg about +Y)", lambda c: _rotate(c, THREEJS_FROM_MITSUBA.T)),
-    ("the opposite turn (-90 deg about +Y)", lambda c: _rotate(c, THREEJS_FROM_MITSUBA)),
-    ("half a turn about +Y", lambda c: _rotate(c, np.diag([-1.0, 1.0, -1.0]))),
-    ("a factor pi too large (Lambert 1/pi)", lambda c: c / math.pi),
-    ("a factor pi too small (Lambert 1/pi applied twice)", lambda c: c * math.pi),
-    ("a factor 4 pi too small (MC estimator without 4 pi)", lambda c: c * 4 * math.pi),
-    ("a factor 4 pi too large", lambda c: c / (4 * math.pi)),
-    ("irradiance coefficients (Ahat_l folded in)", _irradiance_folded),
+    ("negating odd m", "a Condon-Shortley phase", _odd_m_negated),
+    ("mirroring x", "mirrored phi (u -> 1 - u)", lambda c: _rotate(c, _MIRROR_X)),
+    ("mirroring z", "a mirrored z axis", lambda c: _rotate(c, _MIRROR_Z)),
+    ("swapping y and z", "a Z-up frame", lambda c: _rotate(c, _SWAP_YZ)),
+    ("turning -90 deg about +Y", "three.js-frame coefficients given as ours (--convention three.js?)",
+     lambda c: _rotate(c, THREEJS_FROM_MITSUBA.T)),
+    ("turning +90 deg about +Y", "our coefficients given as three.js", lambda c: _rotate(c, THREEJS_FROM_MITSUBA)),
+    ("turning 180 deg about +Y", "the map turned half-way (u -> u + 1/2)",
+     lambda c: _rotate(c, np.diag([-1.0, 1.0, -1.0]))),
+    ("dividing by pi", "a factor pi too large (Lambert 1/pi)", lambda c: c / math.pi),
+    ("multiplying by pi", "Lambert 1/pi applied twice", lambda c: c * math.pi),
+    ("multiplying by 4 pi", "an MC estimator without its 4 pi", lambda c: c * 4 * math.pi),
+    ("dividing by 4 pi", "4 pi applied twice", lambda c: c / (4 * math.pi)),
+    ("dividing band l by Ahat_l", "irradiance coefficients (Ahat_l folded in) given as radiance",
+     _irradiance_folded),
 )
 
 
-def diagnose(values, exact) -> list[tuple[str, float]]:
-    """[(mistake, relative coefficient difference after repairing it)], best first; "as given" included.
+def diagnose(values, exact) -> list[tuple[str, str, float]]:
+    """[(repair, mistake, relative coefficient difference after the repair)], best first; no repair included.
 
     ``values`` are the brought coefficients converted to ours, ``exact`` our
     quadrature of the same lighting at the same degree.
@@ -273,23 +276,20 @@ def diagnose(values, exact) -> list[tuple[str, float]]:
     def distance(c):
         return float(np.linalg.norm(c - exact)) / norm if norm > 0 else math.inf
 
-    results = [("as given", distance(values))]
-    for name, repair in KNOWN_MISTAKES:
-        try:
-            results.append((name, distance(repair(values))))
-        except ValueError:  # e.g. a reflection of a 1-coefficient set
-            continue
-    return sorted(results, key=lambda r: r[1])
+    results = [("nothing", "none", distance(values))]
+    for repair, mistake, function in KNOWN_MISTAKES:
+        results.append((repair, mistake, distance(function(values))))
+    return sorted(results, key=lambda r: r[2])
 
 
 def diagnosis_text(values, exact, *, threshold: float = 0.05) -> str:
-    """One sentence naming the likely mistake, or "" when the coefficients match or nothing explains them."""
+    """One sentence naming the likely mistake, or how far the coefficients are from the exact ones."""
     results = diagnose(values, exact)
-    given = dict(results)["as given"]
-    best_name, best = results[0]
-    if given < threshold or best_name == "as given":
-        return f"coefficients differ from the exact projection by {given:.3g} (relative)"
+    given = next(r[2] for r in results if r[0] == "nothing")
+    repair, mistake, best = results[0]
+    text = f"coefficients differ from the exact projection by {given:.3g} (relative)"
+    if given < threshold or repair == "nothing":
+        return text
     if best < 0.5 * given:
-        return (f"coefficients differ from the exact projection by {given:.3g}; repairing {best_name} "
-                f"brings that to {best:.3g}")
-    return f"coefficients differ from the exact projection by {given:.3g}; no known convention mistake explains it"
+        return f"{text}; {repair} brings that to {best:.3g}: looks like {mistake}"
+    return f"{text}; no known convention mistake explains it"

@@ -218,6 +218,29 @@ def load_lighting(lighting: Lighting):
     return Environment(blocks.astype(np.float32), env.to_world, lighting.label, env.source)
 
 
+VALIDATION_MAX_ROWS = 128
+
+
+def validation_lighting(lighting: Lighting) -> Lighting:
+    """The map block-averaged to at most :data:`VALIDATION_MAX_ROWS` rows, for a quick brute force.
+
+    The brute force costs texels x pixels; the conventions it proves do not
+    depend on the map's size. The smallest factor dividing both sides is
+    taken; a map no factor fits is validated at full size.
+    """
+    if lighting.size is not None:
+        return lighting
+    env = load_lighting(lighting)
+    for factor in range(1, env.height + 1):
+        if env.height % factor == 0 and env.width % factor == 0 and env.height // factor <= VALIDATION_MAX_ROWS:
+            if factor == 1:
+                return lighting
+            size = (env.width // factor, env.height // factor)
+            return Lighting(lighting.name, size, lighting.rotation_axis, lighting.rotation_degrees,
+                            f"{lighting.text or lighting.name}@{size[0]}x{size[1]}")
+    return lighting
+
+
 def prepare_group(scene: SceneRef, lighting: Lighting, config: GateConfig) -> Group:
     """Render (or read the cached) GT, trace the G-buffer, and select the judged pixels."""
     from .. import render
@@ -342,10 +365,12 @@ def measure_external(group: Group, coefficients: np.ndarray) -> ExternalPoint:
 def run_measurements(config: GateConfig, *, external=None, progress=None) -> Measurements:
     """Every measurement the rules need; ``external`` (K, 3) switches to bring-your-own mode.
 
-    In bring-your-own mode the validation cases are the byo scenes under the
-    external coefficients' envmap (``external.lighting``), and no accuracy,
-    curve or regression measurement is made: those judge the harness's own
-    projection, not the coefficients brought.
+    In bring-your-own mode the validation cases are the byo scenes that the
+    config's validation cases declare convex, under the external
+    coefficients' envmap block-averaged to at most 128 rows
+    (:func:`validation_lighting`), and no accuracy, curve or regression
+    measurement is made: those judge the harness's own projection, not the
+    coefficients brought.
     """
     from .. import backend
 
@@ -362,10 +387,14 @@ def run_measurements(config: GateConfig, *, external=None, progress=None) -> Mea
         return out.groups[key]
 
     if external is not None:
+        convex = {case.scene.label for case in config.validation.cases}  # the scenes declared convex
+        small = validation_lighting(external.lighting)
         for scene in config.byo.scenes:
+            if scene.label in convex:
+                g = group(scene, small)
+                say(f"validation {g.label}")
+                out.validation.append(measure_bruteforce(g))
             g = group(scene, external.lighting)
-            say(f"validation {g.label}")
-            out.validation.append(measure_bruteforce(g))
             say(f"coefficients {g.label}")
             out.external.append(measure_external(g, external.values))
         out.seconds["total"] = time.perf_counter() - start
