@@ -8,7 +8,7 @@ import shutil
 
 import numpy as np
 import pytest
-from gate_tiny import make_tiny, write_tiny
+from gate_tiny import make_tiny
 
 from harness.cli import main
 from harness.errors import UserError

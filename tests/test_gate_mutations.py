@@ -75,3 +75,17 @@ def test_default_gate_catches_every_mutation(variant, tmp_path, name):
     result = run_gate(load_config(), output=tmp_path, mutation=name)
     assert result.exit_code == 1 and MUTATIONS[name].rule in result.failed_rules(), result.table()
     assert all(c.status != FAIL for c in result.checks if c.rule == "noise_budget")
+
+
+def test_a_failing_run_does_not_update_the_baseline(tiny, tmp_path):
+    import shutil
+
+    config_dir = tmp_path / "cfg"
+    shutil.copytree(tiny.parent, config_dir, ignore=shutil.ignore_patterns("*.exr", "gate.*", "images"))
+    baseline = config_dir / "baseline.json"
+    before = baseline.read_bytes()
+    result = run_gate(load_config(config_dir / tiny.name), update_baseline=True, mutation="condon-shortley")
+    assert result.exit_code == 1 and result.baseline_written is None
+    assert baseline.read_bytes() == before
+    (check,) = [c for c in result.checks if c.rule == "regression"]
+    assert check.status == FAIL and "left as it was" in check.detail

@@ -8,7 +8,7 @@ import platform
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +42,6 @@ class GateResult:
     output: Path | None = None
     seconds: float = 0.0
     baseline_written: Path | None = None
-    notes: list = field(default_factory=list)
 
     def failed_rules(self) -> set[str]:
         return {c.rule for c in self.checks if c.status == rules.FAIL}
@@ -151,6 +150,8 @@ def run_gate(config: GateConfig, *, output=None, baseline=None, update_baseline:
     from .mutations import applied
 
     start = time.perf_counter()
+    if update_baseline and not config.regression.enabled:
+        raise UserError(f"{config.source}: regression.enabled is false, so there is no baseline to update")
     if external is not None and update_baseline:
         raise UserError("--update-baseline judges the harness's own pipeline; it cannot be combined with "
                         "--coefficients")
@@ -186,10 +187,14 @@ def run_gate(config: GateConfig, *, output=None, baseline=None, update_baseline:
                                f"{c.detail}; {note}") for c in rules.byo_checks(config, measurements)]
     written = None
     if regression:
-        if update_baseline:
+        if update_baseline and rules.exit_code(checks):
+            # a baseline records a pipeline that passes every other rule, never a broken one
+            checks.append(rules.Check("regression", "baseline", None, "updated", rules.FAIL,
+                                      f"{baseline_path} left as it was: other rules fail in this run"))
+        elif update_baseline:
             written = baseline_module.write_baseline(baseline_path, config, measurements, provenance(config))
             checks.append(rules.Check("regression", "baseline", None, "updated", rules.PASS,
-                                      f"rewrote {baseline_path} with {n_regression or len(baseline_module.metrics_of(measurements))} "
+                                      f"rewrote {baseline_path} with {len(baseline_module.metrics_of(measurements))} "
                                       "metrics from this run"))
         else:
             checks += baseline_module.regression_checks(config, measurements, stored, k, str(baseline_path))
