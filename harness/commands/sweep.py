@@ -12,26 +12,42 @@ def add_parser(sub):
     p.add_argument("--resume", action="store_true", help="keep finished points of an interrupted run in -o")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.add_argument("--variant", help="override ground_truth.variant (auto, llvm_ad_rgb, cuda_ad_rgb, scalar_rgb)")
+    p.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="local (in process, default) or dask (a LocalCluster, or --scheduler)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="join an existing Dask cluster")
+    p.add_argument("--workers", type=int, metavar="N", help="LocalCluster workers (default: cores / 2)")
     p.set_defaults(func=run)
     return p
 
 
 def run(args) -> int:
+    import sys
     from dataclasses import replace
 
+    from ..backend import VARIANTS
+    from ..errors import UserError
     from ..sweep import load_config, run_sweep
+    from ..sweep.executors import make_executor
 
     config = load_config(args.config)
     if args.variant:
-        from ..backend import VARIANTS
-        from ..errors import UserError
-
         if args.variant not in VARIANTS:
             raise UserError(f"unknown variant {args.variant!r}; choose one of {', '.join(VARIANTS)}")
         config = replace(config, ground_truth=replace(config.ground_truth, variant=args.variant))
-    result = run_sweep(config, args.output, resume=args.resume, progress=not args.quiet)
-    if not args.quiet:
+    if args.workers is not None and args.workers < 1:
+        raise UserError(f"--workers must be >= 1, got {args.workers}")
+    executor = make_executor(args.executor, scheduler=args.scheduler, n_workers=args.workers)
+    try:
+        result = run_sweep(config, args.output, resume=args.resume, progress=not args.quiet, executor=executor)
+    finally:
+        executor.close()
+    if not args.quiet and result.rows:
         print((result.output / "summary.md").read_text())
+    if result.failures:
+        lines = "".join(f"\n  {f.scene} / {f.envmap}: {f.error}" for f in result.failures)
+        print(f"shbench sweep: {len(result.failures)} group failed, the others completed "
+              f"(details in {result.output}/results.json):{lines}", file=sys.stderr)
+        return 1
     print(f"wrote {result.output}/report.html ({len(result.rows)} points, {result.seconds:.1f} s; "
           f"{result.units_run} units run, {result.units_resumed} resumed)")
     return 0

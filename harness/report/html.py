@@ -96,6 +96,9 @@ def _grid_transports(images: Path, scene, envmaps, degree: int, main_depth: int,
     return png_bytes(mosaic(rows))
 
 
+PRT_KINDS = ("shadowed", "interreflected")
+
+
 def _prt_section(rows, config, images: Path) -> str:
     """Unshadowed SH vs shadowed vs interreflected PRT: table, plots, images (empty without PRT points)."""
     header, table = transport_table(rows)
@@ -112,18 +115,17 @@ def _prt_section(rows, config, images: Path) -> str:
              "halves of its rays) is part of the PRT error, like MC projection noise.</p>",
              _table(header, table, left=4)]
     scenes = list(dict.fromkeys(r[0] for r in table))
-    depths = {t: d for t, d in (("shadowed", 2), ("interreflected", None))}
     degrees = config.get("image_degrees") or []
     main_depth = config["ground_truth"]["max_depth"]
     for scene in scenes:
         parts.append(_figure(plots.transport_comparison(rows, scene),
                              f"{scene}: error vs SH degree of unshadowed SH, shadowed PRT and interreflected PRT, "
                              "each against its own GT (quadrature coefficients, no window)."))
-        prt_depths = {}
+        found = {}
         for r in rows:
-            if r["scene"] == scene and r.get("transport") in depths and r.get("gt_max_depth") is not None:
-                prt_depths.setdefault(r["transport"], r["gt_max_depth"])
-        prt_depths = {t: prt_depths[t] for t in ("shadowed", "interreflected") if t in prt_depths}
+            if r["scene"] == scene and r.get("transport") in PRT_KINDS and r.get("gt_max_depth") is not None:
+                found.setdefault(r["transport"], r["gt_max_depth"])
+        prt_depths = {t: found[t] for t in PRT_KINDS if t in found}  # transport -> max_depth of its GT
         envmaps = list(dict.fromkeys(r[1] for r in table if r[0] == scene))
         for degree in sorted({degrees[-1]} | ({2} & set(degrees))) if degrees else []:
             png = _grid_transports(images, scene, envmaps, degree, main_depth, prt_depths)
@@ -243,8 +245,9 @@ def write_report(folder) -> Path:
     folder = Path(folder)
     doc = read_results_json(folder / "results.json")
     rows = read_csv(folder / "results.csv")
-    write_text_atomic(folder / "summary.md", markdown(rows, doc.get("groups", {}), doc["provenance"]["config"]["name"],
-                                                      doc["provenance"]))
+    summary = markdown(rows, doc.get("groups", {}), doc["provenance"]["config"]["name"], doc["provenance"],
+                       failures=doc.get("failures", []))
+    write_text_atomic(folder / "summary.md", summary)
     page = build_html(folder)
     write_text_atomic(folder / "report.html", page)
     return folder / "report.html"

@@ -82,7 +82,7 @@ def format_cell(value) -> str:
     return str(value)
 
 
-def markdown(rows: list[dict], groups: dict, title: str, provenance: dict) -> str:
+def markdown(rows: list[dict], groups: dict, title: str, provenance: dict, failures=()) -> str:
     header, table = summary_table(rows, groups)
     lines = [f"# shbench sweep `{title}`", "",
              "Relative RMS error of the SH-shaded image against the Mitsuba ground truth, "
@@ -99,6 +99,9 @@ def markdown(rows: list[dict], groups: dict, title: str, provenance: dict) -> st
                   "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         for line in table:
             lines.append("| " + " | ".join(format_cell(v) for v in line) + " |")
+    if failures:
+        lines += ["", f"**{len(failures)} group(s) failed** (no rows; see results.json):", ""]
+        lines += [f"- {f['scene']} / {f['envmap']}: {f['error']}" for f in failures]
     p = provenance
     lines += ["", f"{len(rows)} points; shbench {p.get('harness_version')} ({(p.get('git_commit') or 'no git')[:10]}), "
               f"mitsuba {p.get('mitsuba')}, drjit {p.get('drjit')}, variant {p.get('variant')}.", ""]

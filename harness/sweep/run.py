@@ -10,7 +10,9 @@ Efficiency (what makes the default sweep minutes, not hours):
 
 Each finished unit is written atomically to ``points/<unit_id>.json`` under
 the output folder; ``resume=True`` skips units already there (for the same
-config), so an interrupted sweep loses at most the unit in flight.
+config), so an interrupted sweep loses at most the unit in flight. Groups run
+on an executor (``harness.sweep.executors``: in process or on Dask); the
+client alone writes files.
 """
 
 from __future__ import annotations
@@ -212,8 +214,8 @@ def _wants_perceptual(unit: Unit, config: SweepConfig) -> bool:
     return mode == "first-seed" and unit.seed == config.seeds[0]
 
 
-def run_unit(ctx: GroupContext, unit: Unit, config: SweepConfig, images_dir: Path | None) -> list[dict]:
-    """Rows (one per degree and sample count) of one unit; writes its images if asked.
+def run_unit(ctx: GroupContext, unit: Unit, config: SweepConfig, images: list | None) -> list[dict]:
+    """Rows (one per degree and sample count) of one unit; appends its images to ``images`` if given.
 
     All points of the unit are shaded in one batch through the group's
     transfer matrices and their metrics computed in one vectorised pass.
@@ -269,14 +271,14 @@ def run_unit(ctx: GroupContext, unit: Unit, config: SweepConfig, images_dir: Pat
         row["coeff_rel_error"] = coeff_error
         row["window_strength"] = float(strength)
         row["transfer_noise_rel_rmse"] = None if transfer_noise is None else _finite(transfer_noise[p])
-        wants_image = images_dir is not None and degree in config.image_degrees and _stores_images(unit, config)
+        wants_image = images is not None and degree in config.image_degrees and _stores_images(unit, config)
         if perceptual or wants_image:
             image = ctx.gbuffer.scatter(shaded[:, :, p])
             if perceptual:
                 row["ssim"] = _finite(ssim_masked(gt.image, image, mask, ctx.exposure))
                 row["flip"] = _finite(flip_masked(gt.image, image, mask))
             if wants_image:
-                _write_point_images(ctx, unit, n_samples, degree, image, images_dir, judge)
+                images.extend(_point_images(ctx, unit, n_samples, degree, image, judge))
         rows.append(row)
     return rows
 
@@ -309,23 +311,32 @@ def gt_image_name(group: Group, max_depth: int, main_depth: int) -> str:
     return f"{group.scene}__{group.envmap}__gt{suffix}"
 
 
-def _write_point_images(ctx, unit, n_samples, degree, image, images_dir: Path, judge: Judge):
-    from ..report.images import error_heatmap, preview, write_exr, write_png
+def _point_images(ctx, unit, n_samples, degree, image, judge: Judge) -> list:
+    from ..report.images import error_heatmap, preview
 
     name = image_name(unit.group, unit.method, unit.window, unit.sampler, n_samples, degree, unit.transport)
-    write_exr(images_dir / f"{name}.exr", image)
-    write_png(images_dir / f"{name}.png", preview(image, ctx.exposure))
-    write_png(images_dir / f"{name}__error.png", error_heatmap(judge.gt.image, image, judge.mask))
+    return [(f"{name}.exr", image), (f"{name}.png", preview(image, ctx.exposure)),
+            (f"{name}__error.png", error_heatmap(judge.gt.image, image, judge.mask))]
 
 
-def write_group_images(ctx: GroupContext, images_dir: Path) -> None:
-    from ..report.images import preview, write_exr, write_png
+def group_images(ctx: GroupContext) -> list:
+    """[(file name, array)]: every GT of the group, EXR and tone-mapped PNG."""
+    from ..report.images import preview
 
     main_depth = ctx.gt.settings.max_depth
+    files = []
     for depth, judge in ctx.judges.items():
         name = gt_image_name(ctx.group, depth, main_depth)
-        write_exr(images_dir / f"{name}.exr", judge.gt.image)
-        write_png(images_dir / f"{name}.png", preview(judge.gt.image, ctx.exposure))
+        files += [(f"{name}.exr", judge.gt.image), (f"{name}.png", preview(judge.gt.image, ctx.exposure))]
+    return files
+
+
+def write_images(files, images_dir: Path) -> None:
+    """Write [(name, array)]: ``.exr`` linear float, ``.png`` uint8 display pixels."""
+    from ..report.images import write_exr, write_png
+
+    for name, pixels in files:
+        (write_exr if name.endswith(".exr") else write_png)(images_dir / name, pixels)
 
 
 # ------------------------------------------------------------------ the sweep
@@ -336,6 +347,7 @@ class SweepResult:
     seconds: float
     units_run: int
     units_resumed: int
+    failures: list = field(default_factory=list)  # GroupFailure of groups whose computation raised
 
 
 def _unit_file(out: Path, unit: Unit) -> Path:
@@ -355,8 +367,48 @@ def _load_unit(out: Path, unit: Unit, config_hash: str):
     return doc
 
 
+@dataclass
+class UnitResult:
+    """What computing one unit yields: its results document and its image files."""
+
+    unit: Unit
+    doc: dict
+    images: list
+
+
+def compute_group(group: Group, units: list[Unit], config: SweepConfig):
+    """Yield a :class:`UnitResult` per unit of ``group``: a pure function of its inputs.
+
+    Runs anywhere (in process or on a Dask worker); writes nothing but the
+    GT / transfer caches. The group's GT images travel with its first unit.
+    """
+    backend.use_variant(config.ground_truth.variant)
+    config_hash = config.config_hash()
+    ctx = prepare_group(group, config)
+    extra = group_images(ctx)
+    for unit in units:
+        t = time.perf_counter()
+        images = list(extra)
+        extra = []
+        rows = run_unit(ctx, unit, config, images)
+        doc = {"unit_id": unit.unit_id, "config_hash": config_hash, "unit": asdict(unit),
+               "seconds": time.perf_counter() - t, "group": ctx.info(), "rows": rows}
+        yield UnitResult(unit, doc, images)
+
+
+def _validate_inputs(config: SweepConfig) -> None:
+    """Fail fast, before any rendering, on names that do not resolve."""
+    from ..envmap import load_environment
+    from ..scene import load_scene
+
+    for name in config.envmaps:
+        load_environment(name)
+    for name in config.all_scenes:
+        load_scene(name)
+
+
 def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bool = True,
-              write_report: bool = True) -> SweepResult:
+              write_report: bool = True, executor=None) -> SweepResult:
     """Run every unit of ``config`` and write the results folder ``output``.
 
     Parameters
@@ -366,10 +418,17 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
     resume : keep units already finished in ``output`` for this same config.
     progress : show a progress bar with ETA on stderr.
     write_report : also write ``report.html`` and ``summary.md``.
+    executor : :class:`~harness.sweep.executors.LocalExecutor` (default) or
+        :class:`~harness.sweep.executors.DaskExecutor`; groups run there, results
+        are written here, atomically, as they arrive.
     """
+    from .executors import LocalExecutor
+
     start = time.perf_counter()
     out = Path(output)
     variant = backend.use_variant(config.ground_truth.variant)
+    executor = executor or LocalExecutor()
+    _validate_inputs(config)
     units = plan(config)
     config_hash = config.config_hash()
     manifest_path = out / "sweep.json"
@@ -388,32 +447,24 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
     pending = [u for u in units if not done.get(u.unit_id)]
     resumed = len(units) - len(pending)
     bar = _progress(len(units), resumed, progress)
-    group_info = {}
+
+    def on_result(result: UnitResult) -> None:
+        write_images(result.images, images_dir)
+        write_json_atomic(_unit_file(out, result.unit), result.doc)
+        bar.set_description(result.unit.label)
+        bar.update(1)
+
+    tasks = [(group, [u for u in pending if u.group == group], config) for group in groups_of(pending)]
     try:
-        for group in groups_of(pending):
-            group_units = [u for u in pending if u.group == group]
-            bar.set_description(f"{group.label}: ground truth")
-            ctx = prepare_group(group, config)
-            write_group_images(ctx, images_dir)
-            group_info[group] = ctx
-            for unit in group_units:
-                bar.set_description(unit.label)
-                t = time.perf_counter()
-                rows = run_unit(ctx, unit, config, images_dir)
-                write_json_atomic(_unit_file(out, unit), {
-                    "unit_id": unit.unit_id, "config_hash": config_hash, "unit": asdict(unit),
-                    "seconds": time.perf_counter() - t, "group": ctx.info(),
-                    "rows": rows,
-                })
-                bar.update(1)
+        failures = executor.run(tasks, on_result, lambda group: bar.set_description(f"{group.label}: ground truth"))
     finally:
         bar.close()
 
     rows, groups = [], {}
     for unit in units:
         doc = _load_unit(out, unit, config_hash)
-        if doc is None:  # pragma: no cover - every unit was just written
-            raise RuntimeError(f"unit {unit.label} has no results")
+        if doc is None:  # its group failed: reported in failures
+            continue
         rows.extend(doc["rows"])
         groups.setdefault(unit.group.label, doc["group"])
         for depth, noise in doc["group"].get("ground_truths", {}).items():  # PRT units add their GTs
@@ -422,18 +473,19 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
     write_csv(out / "results.csv", rows)
     seconds = time.perf_counter() - start
     document = {
-        "provenance": provenance(config, variant),
+        "provenance": {**provenance(config, variant), "executor": executor.describe()},
         "seeds": list(config.seeds),
         "groups": groups,
+        "failures": [asdict(f) for f in failures],
         "timings": {"total_seconds": seconds, "units_run": len(pending), "units_resumed": resumed},
         "columns": list(COLUMNS),
     }
     write_results_json(out / "results.json", document)
-    if write_report:
+    if write_report and rows:
         from ..report import write_report as _write_report
 
         _write_report(out)
-    return SweepResult(rows, out, seconds, len(pending), resumed)
+    return SweepResult(rows, out, seconds, len(pending), resumed, failures)
 
 
 def _sort_key(row: dict, config: SweepConfig):

@@ -1,0 +1,153 @@
+"""Where a sweep's groups run: in this process, or on a Dask cluster.
+
+The unit of work is one group - (scene, envmap) under the sweep's GT settings:
+its ground truth, G-buffer, transfer and every point of it - so each worker
+renders each GT once. A group's work is a pure function of its inputs
+(:func:`harness.sweep.run.compute_group`): results (rows and image bytes)
+come back to the client, which writes them atomically, so resume works the
+same everywhere and a retried task recomputes the same numbers. Workers that
+share a filesystem also share the GT cache (``$SHBENCH_CACHE_DIR``).
+
+* ``local`` - in process, units written as each finishes;
+* ``dask``  - ``distributed``: a ``LocalCluster`` sized to the machine, or an
+  existing scheduler (``tcp://HOST:PORT``, e.g. from ``dask-jobqueue``).
+  Dask re-runs the task of a worker that dies; a task that raises is reported
+  once, with its group, and the other groups go on.
+"""
+
+from __future__ import annotations
+
+import os
+import traceback
+from dataclasses import dataclass
+
+from ..errors import UserError
+
+EXECUTORS = ("local", "dask")
+
+
+@dataclass(frozen=True)
+class GroupFailure:
+    """A group whose computation raised: reported in results.json, not fatal."""
+
+    scene: str
+    envmap: str
+    units: int
+    error: str
+    detail: str
+
+
+def _failure(group, units, error: BaseException) -> GroupFailure:
+    return GroupFailure(group.scene, group.envmap, len(units), f"{type(error).__name__}: {error}",
+                        "".join(traceback.format_exception(type(error), error, error.__traceback__))[-4000:])
+
+
+class LocalExecutor:
+    """Groups one after another in this process."""
+
+    name = "local"
+
+    def describe(self) -> dict:
+        return {"executor": "local"}
+
+    def run(self, tasks, on_result, on_group_start=None) -> list[GroupFailure]:
+        from .run import compute_group
+
+        failures = []
+        for group, units, config in tasks:
+            if on_group_start:
+                on_group_start(group)
+            try:
+                for result in compute_group(group, units, config):
+                    on_result(result)
+            except UserError:
+                raise
+            except Exception as error:  # a deterministic failure of one group must not stop the others
+                failures.append(_failure(group, units, error))
+        return failures
+
+    def close(self):
+        pass
+
+
+def _compute_group_task(group, units, config, cache_dir):
+    """Runs on a Dask worker: the whole group, results returned (no shared filesystem needed)."""
+    if cache_dir:
+        os.environ.setdefault("SHBENCH_CACHE_DIR", cache_dir)
+    from .run import compute_group
+
+    return list(compute_group(group, units, config))
+
+
+class DaskExecutor:
+    """Groups as tasks on a ``distributed`` cluster."""
+
+    name = "dask"
+
+    def __init__(self, scheduler: str | None = None, n_workers: int | None = None):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise UserError("--executor dask needs the 'distributed' package: pip install 'dask[distributed]' "
+                            "(or pip install -e '.[dask]')") from None
+        self.scheduler = scheduler
+        self.cluster = None
+        try:
+            if scheduler:
+                self.client = Client(scheduler, timeout="30s")
+            else:
+                workers = n_workers or max(1, (os.cpu_count() or 2) // 2)
+                threads = max(1, (os.cpu_count() or 2) // workers)
+                self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                            host="127.0.0.1", dashboard_address=None,
+                                            worker_dashboard_address=None,
+                                            env={"SHBENCH_THREADS": str(threads)})
+                self.client = Client(self.cluster)
+        except (OSError, TimeoutError) as error:
+            raise UserError(f"cannot reach the Dask scheduler {scheduler or '(local cluster)'}: {error}") from None
+
+    def describe(self) -> dict:
+        info = self.client.scheduler_info()
+        return {"executor": "dask", "scheduler": self.scheduler or "LocalCluster",
+                "workers": len(info.get("workers", {}))}
+
+    def run(self, tasks, on_result, on_group_start=None) -> list[GroupFailure]:
+        from distributed import as_completed
+
+        cache_dir = os.environ.get("SHBENCH_CACHE_DIR")
+        futures = {}
+        for group, units, config in tasks:
+            # pure=False: the key must not be shared with another sweep's identical task
+            future = self.client.submit(_compute_group_task, group, units, config, cache_dir, pure=False,
+                                        key=f"shbench-{group.scene}-{group.envmap}-{os.getpid()}-{id(units)}")
+            futures[future] = (group, units)
+            if on_group_start:
+                on_group_start(group)
+        failures = []
+        for future in as_completed(futures):
+            group, units = futures[future]
+            try:
+                results = future.result()
+            except UserError:
+                raise
+            except Exception as error:
+                failures.append(_failure(group, units, error))
+                continue
+            for result in results:
+                on_result(result)
+        return failures
+
+    def close(self):
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def make_executor(name: str = "local", *, scheduler: str | None = None, n_workers: int | None = None):
+    if name not in EXECUTORS:
+        raise UserError(f"unknown executor {name!r}; choose one of {', '.join(EXECUTORS)}")
+    if name == "local":
+        if scheduler:
+            raise UserError("--scheduler needs --executor dask")
+        return LocalExecutor()
+    return DaskExecutor(scheduler, n_workers)
