@@ -180,7 +180,7 @@ def test_prt_rows_have_a_transport_and_their_own_ground_truth(prt_sweep):
     for r in knot:
         assert r["gt_max_depth"] == depth[r["transport"]]
         assert (r["transfer_noise_rel_rmse"] is None) == (r["transport"] == "unshadowed")
-        assert r["ssim"] is None or r["transport"] == "unshadowed"  # no FLIP x3 for PRT
+        assert r["ssim"] is None and r["flip"] is None  # FLIP is slow: not for the transport comparison
     assert {r["transport"] for r in rows if r["scene"] == "sphere"} == {"unshadowed"}
     err = {(r["transport"], r["degree"]): r["rel_rmse_debiased"] for r in knot}
     assert err[("shadowed", 4)] < 0.7 * err[("unshadowed", 4)]  # the shadows unshadowed SH cannot have

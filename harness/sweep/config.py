@@ -48,9 +48,9 @@ irradiance, judged against the GT of ``ground_truth.max_depth``), and, in the
 for unlimited bounces). A PRT scene that is not in ``scenes`` is swept with
 the PRT envmaps and sources only (every transport, unshadowed included, so the
 comparison is complete). The transfer vectors depend on the scene alone: one
-estimate (cached on disk) serves every envmap. PRT points get SSIM/FLIP only
-with ``report.perceptual = "all"`` (FLIP costs 0.2-2 s a point on 64^2 HDR
-images).
+estimate (cached on disk) serves every envmap. PRT points, and the points of
+a PRT-only scene, get SSIM/FLIP only with ``report.perceptual = "all"`` (FLIP
+costs 0.2-2 s a point on 64^2 HDR images).
 
 Every key is checked: an unknown key, a wrong type or an out-of-range value is
 a :class:`UserError` naming the key and the file (and the line for TOML syntax).
@@ -105,8 +105,10 @@ class SweepConfig:
     ground_truth : GroundTruthConfig
     image_degrees : degrees for which the report stores GT | SH | error images.
     perceptual : {"none", "quadrature", "first-seed", "all"}
-        Which points get SSIM and FLIP (12 ms a point at 64^2): none; quadrature
-        points; those and MC points of the first seed; every point.
+        Which points get SSIM and FLIP: none; quadrature points; those and MC
+        points of the first seed; every point. FLIP's HDR mode costs 0.2-2 s a
+        point at 64^2 (measured in the default sweep: most of its time; SSIM
+        ~10 ms). PRT comparison points get them only with "all".
     mc_windows : windows applied to MC coefficients (``windows`` is for quadrature).
     prt_scenes : scenes that are also shaded with PRT (the transport axis).
     prt_envmaps : envmaps of the PRT groups (empty: all ``envmaps``).

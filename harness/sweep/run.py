@@ -207,7 +207,9 @@ def _wants_perceptual(unit: Unit, config: SweepConfig) -> bool:
     mode = config.perceptual
     if mode == "all":
         return True
-    if mode == "none" or unit.transport != "unshadowed":  # FLIP is most of a sweep's time: not x3 for PRT
+    # FLIP costs 0.2-2 s a point (most of a sweep's time): the transport comparison (PRT points, and
+    # the unshadowed points of a scene swept for PRT only) is judged by the error statistics alone
+    if mode == "none" or unit.transport != "unshadowed" or unit.group.scene not in config.scenes:
         return False
     if unit.method == "quadrature":
         return True
