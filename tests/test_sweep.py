@@ -181,7 +181,13 @@ def test_prt_rows_have_a_transport_and_their_own_ground_truth(prt_sweep):
         assert r["gt_max_depth"] == depth[r["transport"]]
         assert (r["transfer_noise_rel_rmse"] is None) == (r["transport"] == "unshadowed")
         assert r["ssim"] is None and r["flip"] is None  # FLIP is slow: not for the transport comparison
+        # and every point of the group also against the interreflected GT (max_depth -1)
+        cross = r["interreflected_gt_rel_rmse_debiased"]
+        assert cross is not None
+        if r["transport"] == "interreflected":
+            assert cross == r["rel_rmse_debiased"]
     assert {r["transport"] for r in rows if r["scene"] == "sphere"} == {"unshadowed"}
+    assert all(r["interreflected_gt_rel_rmse_debiased"] is None for r in rows if r["scene"] == "sphere")
     err = {(r["transport"], r["degree"]): r["rel_rmse_debiased"] for r in knot}
     assert err[("shadowed", 4)] < 0.7 * err[("unshadowed", 4)]  # the shadows unshadowed SH cannot have
     # rows sorted: scene, envmap, transport, ...
@@ -210,6 +216,7 @@ def test_report_shows_the_transport_comparison(prt_sweep):
     assert "torus-knot, degree 4: rows = envmaps" in page  # the image grid
     summary = (prt_sweep.output / "summary.md").read_text()
     assert "| torus-knot | studio | interreflected | -1 |" in summary
+    assert "| torus-knot | studio | shadowed | -1 |" in summary  # the cross-judgement
 
 
 def test_results_without_a_transport_column_read_as_unshadowed(tiny, tmp_path):

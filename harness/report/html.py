@@ -120,7 +120,9 @@ def _prt_section(rows, config, images: Path) -> str:
     for scene in scenes:
         parts.append(_figure(plots.transport_comparison(rows, scene),
                              f"{scene}: error vs SH degree of unshadowed SH, shadowed PRT and interreflected PRT, "
-                             "each against its own GT (quadrature coefficients, no window)."))
+                             "each against its own GT (solid; quadrature coefficients, no window); dashed: unshadowed "
+                             "and shadowed against the interreflected GT (what ignoring interreflection costs); "
+                             "dash-dot: GT noise floors; dotted: the PRT estimate's own noise."))
         found = {}
         for r in rows:
             if r["scene"] == scene and r.get("transport") in PRT_KINDS and r.get("gt_max_depth") is not None:

@@ -190,9 +190,10 @@ def _depth_label(depth) -> str:
 def transport_comparison(rows, scene: str, metric: str = "rel_rmse_debiased") -> bytes | None:
     """Unshadowed SH vs shadowed vs interreflected PRT: error vs degree per envmap (quadrature, no window).
 
-    Each transport is judged against its own ground truth (``gt_max_depth``);
-    the dash-dot lines are those GTs' noise floors and the dotted lines the
-    PRT estimate's own Monte Carlo noise (``transfer_noise_rel_rmse``).
+    Each transport is judged against its own ground truth (``gt_max_depth``,
+    solid); dashed: unshadowed and shadowed against the interreflected GT;
+    dash-dot: the GTs' noise floors; dotted: the PRT estimate's own Monte
+    Carlo noise (``transfer_noise_rel_rmse``).
     """
     q = [r for r in rows if r["method"] == "quadrature" and r["scene"] == scene and r["window"] == "none"]
     prt_envmaps = list(dict.fromkeys(r["envmap"] for r in q if not _unshadowed(r)))
@@ -218,6 +219,14 @@ def transport_comparison(rows, scene: str, metric: str = "rel_rmse_debiased") ->
             noise = [(p[0], p[3]) for p in pts if _finite(p[3])]
             if noise:
                 ax.plot(*zip(*noise), ":", color=color, lw=0.9)
+            if transport != "interreflected":  # the same points against the interreflected GT
+                cross = sorted((r["degree"], r.get("interreflected_gt_rel_rmse_debiased")) for r in mine
+                               if r.get("transport", "unshadowed") == transport)
+                cross_depth = next((r.get("gt_max_depth") for r in mine if r.get("transport") == "interreflected"), None)
+                cross = [p for p in cross if _finite(p[1])]
+                if cross and cross_depth is not None and cross_depth != depth:
+                    ax.plot(*zip(*cross), "--", color=color, lw=0.9, alpha=0.8,
+                            label=f"{transport} (vs GT {_depth_label(cross_depth)})")
             floor = next((r["gt_noise_rel_rmse"] for r in mine if r.get("gt_max_depth") == depth
                           and _finite(r.get("gt_noise_rel_rmse"))), None)
             if floor:
@@ -234,5 +243,5 @@ def transport_comparison(rows, scene: str, metric: str = "rel_rmse_debiased") ->
     for k in range(len(prt_envmaps), n_rows * n_cols):
         axes[k // n_cols, k % n_cols].axis("off")
     axes[0, 0].legend(fontsize=6)
-    fig.suptitle(f"{scene}: unshadowed SH vs shadowed PRT vs interreflected PRT (dotted: PRT noise)", fontsize=10)
+    fig.suptitle(f"{scene}: unshadowed SH vs shadowed vs interreflected PRT", fontsize=10)
     return _png(fig)

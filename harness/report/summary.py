@@ -45,11 +45,13 @@ def summary_table(rows: list[dict], groups: dict) -> tuple[list[str], list[list]
 
 
 def transport_table(rows: list[dict]) -> tuple[list[str], list[list]]:
-    """(header, rows): per PRT group and transport, the quadrature error per degree against its own GT.
+    """(header, rows): per PRT group, transport and judging GT, the quadrature error per degree.
 
-    Empty when the sweep has no PRT points. Columns: scene, envmap, transport,
-    the GT it is judged against, its noise floor, the PRT noise at the highest
-    degree, then ``rel_rmse_debiased`` per shown degree.
+    Empty when the sweep has no PRT points. A transport's own GT first; in
+    groups with interreflection, unshadowed and shadowed also against the
+    interreflected GT (``interreflected_gt_rel_rmse_debiased``). Columns:
+    scene, envmap, transport, the GT's max_depth, its noise floor, the PRT
+    noise at the highest degree, then ``rel_rmse_debiased`` per shown degree.
     """
     q = [r for r in rows if r["method"] == "quadrature" and r["window"] == "none"]
     groups = list(dict.fromkeys((r["scene"], r["envmap"]) for r in q if not _unshadowed(r)))
@@ -62,6 +64,7 @@ def transport_table(rows: list[dict]) -> tuple[list[str], list[list]]:
     table = []
     for scene, envmap in groups:
         mine = [r for r in q if r["scene"] == scene and r["envmap"] == envmap]
+        inter = [r for r in mine if r.get("transport") == "interreflected"]
         for transport in ("unshadowed", "shadowed", "interreflected"):
             rs = {r["degree"]: r for r in mine if r.get("transport", "unshadowed") == transport}
             if not rs:
@@ -71,6 +74,15 @@ def transport_table(rows: list[dict]) -> tuple[list[str], list[list]]:
                     top.get("transfer_noise_rel_rmse")]
             line += [rs[d]["rel_rmse_debiased"] if d in rs else None for d in shown]
             table.append(line)
+        if inter:  # the cross-judgement: the models without interreflection against the interreflected GT
+            depth, floor = inter[0].get("gt_max_depth"), inter[0].get("gt_noise_rel_rmse")
+            for transport in ("unshadowed", "shadowed"):
+                rs = {r["degree"]: r for r in mine if r.get("transport", "unshadowed") == transport}
+                if rs and depth != next(iter(rs.values())).get("gt_max_depth"):
+                    top = rs.get(max(degrees), next(iter(rs.values())))
+                    line = [scene, envmap, transport, str(depth), floor, top.get("transfer_noise_rel_rmse")]
+                    line += [rs[d].get("interreflected_gt_rel_rmse_debiased") if d in rs else None for d in shown]
+                    table.append(line)
     return header, table
 
 

@@ -17,7 +17,11 @@ E / mean E), coeff_rel_error (||c - c_exact|| / ||c_exact|| against the
 quadrature at the same degree), window_strength (Laplacian lambda; 0
 otherwise), transfer_noise_rel_rmse (PRT only: RMS Monte Carlo noise of the
 PRT-shaded image from the transfer's two independent halves, relative to
-rms(GT); part of the point's error, like MC projection noise).
+rms(GT); part of the point's error, like MC projection noise),
+interreflected_gt_rel_rmse_debiased (points of PRT groups with
+interreflection: rel_rmse_debiased against the GT the interreflected
+transport is judged against, e.g. max_depth -1 -- what ignoring
+interreflection costs; equal to rel_rmse_debiased for interreflected points).
 
 Files written before the transport axis (no ``transport`` column) read as
 ``unshadowed``.
@@ -41,7 +45,7 @@ METRICS = (
     "rel_rmse_debiased", "mse_debiased", "mse_debiased_stderr", "debiased_z", "gt_noise_rel_rmse",
     "luminance_rel_rmse", "luminance_rel_rmse_debiased", "ssim", "flip",
     "negative_fraction", "sphere_negative_fraction", "sphere_min_irradiance_rel",
-    "coeff_rel_error", "window_strength", "transfer_noise_rel_rmse",
+    "coeff_rel_error", "window_strength", "transfer_noise_rel_rmse", "interreflected_gt_rel_rmse_debiased",
 )
 INFO = ("gt_max_depth",)
 COLUMNS = IDENTITY + INFO + METRICS

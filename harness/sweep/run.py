@@ -250,6 +250,14 @@ def run_unit(ctx: GroupContext, unit: Unit, config: SweepConfig, images: list | 
     transfer_var = transfer.noise_variance(coefficients)
     transfer_noise = (np.sqrt(transfer_var[judge.judged].mean(axis=(0, 1))) / math.sqrt(float((y * y).mean()))
                       if transfer_var is not None else None)
+    # PRT groups with interreflection: every point is also judged against the interreflected GT, so the
+    # report shows what ignoring interreflection (unshadowed, shadowed) costs against the full transport
+    cross = None
+    if "interreflected" in ctx.transfers:
+        other = ctx.judge_of("interreflected", config)
+        cross = (rgb["rel_rmse_debiased"] if other is judge else error_statistics_batch(
+            other.gt.image[other.mask].astype(np.float64), shaded[other.judged],
+            other.gt.variance[other.mask])["rel_rmse_debiased"])
     negative = (pixels < 0).any(axis=1).mean(axis=0)
     sphere = sphere_irradiance_batch(coefficients)  # (D, 3, P)
     sphere_neg = (sphere < 0).any(axis=1).mean(axis=0)
@@ -273,6 +281,7 @@ def run_unit(ctx: GroupContext, unit: Unit, config: SweepConfig, images: list | 
         row["coeff_rel_error"] = coeff_error
         row["window_strength"] = float(strength)
         row["transfer_noise_rel_rmse"] = None if transfer_noise is None else _finite(transfer_noise[p])
+        row["interreflected_gt_rel_rmse_debiased"] = None if cross is None else _finite(cross[p])
         wants_image = images is not None and degree in config.image_degrees and _stores_images(unit, config)
         if perceptual or wants_image:
             image = ctx.gbuffer.scatter(shaded[:, :, p])
