@@ -86,3 +86,19 @@ def test_results_reader_refuses_other_files_and_versions():
 def test_bad_arguments_are_user_errors(tmp_path, capsys):
     assert main(["bench", "--repeats", "0", "-o", str(tmp_path / "x.json")]) == 2
     assert "--repeats must be >= 1" in capsys.readouterr().err
+
+
+def test_sweep_report_shows_the_bench(results, tmp_path):
+    """A bench.json beside a sweep's results appears in its report.html as a table of every case."""
+    from harness.report import write_report
+    from harness.sweep import GroundTruthConfig, SweepConfig, run_sweep
+
+    out = tmp_path / "sweep"
+    run_sweep(SweepConfig(envmaps=("studio",), scenes=("sphere",), degrees=(0, 1), samplers=(), windows=("none",),
+                          ground_truth=GroundTruthConfig(spp=4, resolution=8), image_degrees=(1,)),
+              out, progress=False, write_report=False)
+    (out / "bench.json").write_text(json.dumps(results))
+    page = write_report(out).read_text()
+    assert "Performance (<code>shbench bench</code>)" in page
+    for case in results["cases"]:
+        assert f">{case['id']}<" in page

@@ -20,7 +20,7 @@ from pathlib import Path
 LIMIT_BYTES = 2 * 1024**3
 
 
-def _high_water_rss() -> int:
+def high_water_rss() -> int:
     """Peak RSS of this process's memory image [bytes].
 
     ``VmHWM`` from /proc: ``ru_maxrss`` is no good in a child, as Linux carries
@@ -47,12 +47,12 @@ def _child(height: int, width: int, degree: int) -> dict:
 
     rng = np.random.default_rng(0)
     bitmap = rng.random((height, width, 3), dtype=np.float32)
-    before = _high_water_rss()
+    before = high_water_rss()
     tracemalloc.start()  # numpy reports its buffers to tracemalloc
     project_latlong(bitmap, degree)
     traced = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
-    return {"peak_rss_bytes": _high_water_rss(), "peak_rss_before_projection_bytes": before,
+    return {"peak_rss_bytes": high_water_rss(), "peak_rss_before_projection_bytes": before,
             "projection_allocated_peak_bytes": int(traced), "map_bytes": int(bitmap.nbytes)}
 
 

@@ -133,3 +133,26 @@ def format_table(result: BenchResult) -> str:
             lines.append(f"memory check failed: {mc.get('error')}")
     lines.append(f"peak RSS of this run: {result.peak_rss_bytes / 2**20:.0f} MiB; wall time {result.wall_s:.0f} s")
     return "\n".join(lines)
+
+
+def summary_rows(doc: dict) -> tuple[list[str], list[list[str]]]:
+    """(header, rows) of a results document for the HTML report: medians, ratios, floors, targets."""
+    header = ["case", "ours ms", "numpy ms (ratio)", "sphericart ms (ratio)", "floor ms", "ours / floor", "target"]
+    rows = []
+    for case in doc.get("cases", []):
+        impl = case.get("implementations", {})
+        ratios = case.get("ratios_to_ours", {})
+        ours = impl.get("ours", {}).get("median_s")
+        if ours is None:
+            continue
+
+        def other(name):
+            t = impl.get(name, {}).get("median_s")
+            return f"{_ms(t)} ({ratios.get(name, float('nan')):.0f}x)" if t is not None else ""
+
+        floor = (case.get("floor") or {}).get("seconds")
+        target = case.get("target_s")
+        met = "" if target is None else f"<= {_ms(target)} ms: {'met' if ours <= target else 'missed'}"
+        rows.append([case["id"], _ms(ours), other("numpy"), other("sphericart"),
+                     _ms(floor) if floor else "", f"{ours / floor:.1f}" if floor else "", met])
+    return header, rows

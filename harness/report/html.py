@@ -153,20 +153,26 @@ def _table(header, rows, left=2) -> str:
 
 
 def _bench_section(folder: Path) -> str:
+    """The ``bench.json`` of the folder, if one was written there (``shbench bench -o DIR/bench.json``)."""
+    from ..bench.results import check_results_document, summary_rows
+    from ..errors import UserError
+
     path = folder / "bench.json"
     if not path.is_file():
         return ""
     try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError:
-        return ""
-    from ..bench.report import bench_table  # optional: only when a bench was run
-
-    header, rows = bench_table(doc)
+        doc = check_results_document(json.loads(path.read_text()))
+    except (json.JSONDecodeError, UserError) as error:
+        return f"<h2>Performance</h2><p>{html.escape(str(path))} is unreadable: {html.escape(str(error))}</p>"
+    header, rows = summary_rows(doc)
     body = "<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in header) + "</tr>"
     for r in rows:
-        body += "<tr>" + "".join(f"<td>{html.escape(str(v))}</td>" for v in r) + "</tr>"
-    return f"<h2>Performance (<code>shbench bench</code>)</h2>{body}</table>"
+        body += "<tr>" + "".join(f"<td class='{'l' if i == 0 else ''}'>{html.escape(str(v))}</td>"
+                                 for i, v in enumerate(r)) + "</tr>"
+    machine = doc.get("machine", {})
+    return (f"<h2>Performance (<code>shbench bench</code>)</h2><p>Median of repeats on {html.escape(str(machine.get('cpu')))}"
+            f", {html.escape(str(machine.get('drjit_threads')))} threads; ratios are baseline time / ours; the floor is "
+            f"flops and bytes over this machine's measured rates.</p>{body}</table>")
 
 
 def build_html(folder) -> str:

@@ -488,7 +488,8 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
         "seeds": list(config.seeds),
         "groups": groups,
         "failures": [asdict(f) for f in failures],
-        "timings": {"total_seconds": seconds, "units_run": len(pending), "units_resumed": resumed},
+        "timings": {"total_seconds": seconds, "units_run": len(pending), "units_resumed": resumed,
+                    "peak_rss_bytes": _peak_rss_bytes()},
         "columns": list(COLUMNS),
     }
     write_results_json(out / "results.json", document)
@@ -497,6 +498,13 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
 
         _write_report(out)
     return SweepResult(rows, out, seconds, len(pending), resumed, failures)
+
+
+def _peak_rss_bytes() -> int:
+    """Peak resident set size of this process [bytes] (the client's; Dask workers are not counted)."""
+    from ..bench.memory import high_water_rss
+
+    return high_water_rss()
 
 
 def _sort_key(row: dict, config: SweepConfig):
