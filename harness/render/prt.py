@@ -27,12 +27,22 @@ in direction ``w_escape`` after k <= B bounces. This is Mitsuba's ``path``
 integrator with an SH basis function as the emitter, so it is unbiased for
 every B and matches the ground truth of ``max_depth = B + 2`` (2 = shadowed,
 -1 = unlimited, where Russian roulette ends paths as Mitsuba does after
-``RR_BOUNCES`` bounces). The transfer of the hit points y_k is thereby
-estimated by the same Monte Carlo (one continuation ray per hit), not read from
-a per-vertex table: a table interpolated over triangles would bias the
-indirect light by the interpolation, and at the sweep's resolutions it would
-need more rays (17k-33k mesh vertices) than the G-buffer itself (~7k
-samples at 64^2 with 2 x 2 sub-samples).
+``RR_BOUNCES`` bounces). The transfer of a hit point y_1 is thereby
+estimated by the same Monte Carlo -- ``INDIRECT_SPLIT`` stratified
+continuation rays per first hit, one per later hit -- not read from a
+per-vertex table (Sloan's own gather): a table interpolated over triangles
+would bias the indirect light by the interpolation, and at the sweep's
+resolutions it would need more rays (17k-33k mesh vertices) than the G-buffer
+itself (~7k samples at 64^2 with 2 x 2 sub-samples). Checked: under a
+band-limited (degree 4) environment, where SH truncation is no error, shadowed
+and interreflected PRT at degree 4 equal Mitsuba's ``max_depth`` 2 and -1
+renders to within their noise (z = -0.3 and -0.4 on torus-knot,
+tests/test_prt.py).
+
+Wavefronts are padded to power-of-two sizes: Mitsuba's LLVM ray-tracing
+kernels compile per array size (a 0.1-0.3 s cache miss for every new size),
+and hit records are kept as evaluated field arrays (gathering a whole lazy
+``SurfaceInteraction3f`` re-traced and recompiled ~2 s per bounce).
 
 Mitsuba's conventions are followed to the letter, so that PRT and the path
 tracer differ only by SH truncation and noise:
@@ -84,7 +94,7 @@ RR_BOUNCES = 3
 RR_MAX_SURVIVAL = 0.95
 MAX_BOUNCES = 64  # hard stop of unlimited paths; roulette ends them long before (survival ~ albedo x hit rate per bounce)
 # Paths traced per chunk: bounds memory (a few hundred MB at degree 8) whatever the image size.
-LANES_PER_CHUNK = 1 << 18
+LANES_PER_CHUNK = 1 << 17  # measured at 64^2, degree 8: 0.5 GB peak RSS, and no slower than 1 << 18 (0.8 GB)
 # First interreflection bounce: each path splits into this many stratified continuations
 # (measured on torus-knot / studio, 256 rays: PRT noise 4.2 % -> 3.3 % for +25 % time; 8: 3.1 %).
 INDIRECT_SPLIT = 4
