@@ -105,10 +105,11 @@ class SweepConfig:
     ground_truth : GroundTruthConfig
     image_degrees : degrees for which the report stores GT | SH | error images.
     perceptual : {"none", "quadrature", "first-seed", "all"}
-        Which points get SSIM and FLIP: none; quadrature points; those and MC
-        points of the first seed; every point. FLIP's HDR mode costs 0.2-2 s a
-        point at 64^2 (measured in the default sweep: most of its time; SSIM
-        ~10 ms). PRT comparison points get them only with "all".
+        Which points get SSIM and FLIP: none; unwindowed quadrature points;
+        those and MC points of the first seed; every point. Together they cost
+        ~55 ms a point at 64^2 on a quiet 2-core machine (FLIP 18 ms, SSIM
+        37 ms) and several times that under load. PRT comparison points get
+        them only with "all".
     mc_windows : windows applied to MC coefficients (``windows`` is for quadrature).
     prt_scenes : scenes that are also shaded with PRT (the transport axis).
     prt_envmaps : envmaps of the PRT groups (empty: all ``envmaps``).

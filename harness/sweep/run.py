@@ -211,9 +211,9 @@ def _wants_perceptual(unit: Unit, config: SweepConfig) -> bool:
     # the unshadowed points of a scene swept for PRT only) is judged by the error statistics alone
     if mode == "none" or unit.transport != "unshadowed" or unit.group.scene not in config.scenes:
         return False
-    if unit.method == "quadrature":
-        return True
-    return mode == "first-seed" and unit.seed == config.seeds[0]
+    if unit.method == "quadrature":  # windowed variants: their error statistics tell the trade-off
+        return unit.window == "none" or "none" not in config.windows
+    return mode == "first-seed" and unit.seed == config.seeds[0] and unit.window == config.mc_windows[0]
 
 
 def run_unit(ctx: GroupContext, unit: Unit, config: SweepConfig, images: list | None) -> list[dict]:
