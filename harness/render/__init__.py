@@ -24,6 +24,7 @@ from .groundtruth import (
     ground_truth_inputs,
     render_ground_truth,
 )
+from .prt import PRTSettings, TransferCache, interreflected_transfer, prt_transfer, shadowed_transfer
 from .shading import (
     beauty_ground_truth,
     beauty_sh,
@@ -35,6 +36,11 @@ from .shading import (
 )
 
 __all__ = [
+    "PRTSettings",
+    "TransferCache",
+    "interreflected_transfer",
+    "prt_transfer",
+    "shadowed_transfer",
     "SAMPLERS",
     "GBuffer",
     "GroundTruth",
