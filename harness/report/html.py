@@ -187,7 +187,7 @@ def build_html(folder) -> str:
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>shbench: {html.escape(config['name'])}</title>"
              f"<style>{STYLE}</style></head><body>",
              f"<h1>shbench sweep <code>{html.escape(config['name'])}</code></h1>",
-             f"<p>{len(rows)} points &middot; {len(scenes)} scene(s) &times; {len(envmaps)} envmap(s) &middot; "
+             f"<p>{len(rows)} points &middot; {len({r['scene'] for r in rows})} scene(s) &times; {len(envmaps)} envmap(s) &middot; "
              f"degrees {min(config['degrees'])}–{max(config['degrees'])} &middot; GT {config['ground_truth']['spp']} spp "
              f"{html.escape(config['ground_truth']['sampler'])}, max_depth {config['ground_truth']['max_depth']}, "
              f"{config['ground_truth']['resolution']}² px &middot; variant {html.escape(str(prov['variant']))} &middot; "
