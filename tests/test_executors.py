@@ -27,7 +27,7 @@ def test_local_and_two_worker_local_cluster_give_identical_tables(local_result, 
     executor = DaskExecutor(n_workers=2)
     try:
         assert executor.describe()["workers"] == 2
-        result = run_sweep(SweepConfig(**TINY), tmp_path, progress=False, executor=executor)
+        run_sweep(SweepConfig(**TINY), tmp_path, progress=False, executor=executor)
     finally:
         executor.close()
     assert (tmp_path / "results.csv").read_bytes() == (local_result.output / "results.csv").read_bytes()

@@ -10,7 +10,6 @@ multiple of the measured standard error or of the measured noise floor.
 
 from __future__ import annotations
 
-import os
 import warnings
 from dataclasses import replace
 

@@ -2,10 +2,8 @@
 
 import base64
 import csv
-import io
 import re
 
-import numpy as np
 import pytest
 
 from harness.cli import main

@@ -26,7 +26,6 @@ import hashlib
 import json
 import math
 import re
-import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -472,13 +471,8 @@ def from_dict(doc: dict, source: str = "<dict>", base_dir: Path | str = ".") -> 
 
 def load_config(path=None) -> GateConfig:
     """Read a gate TOML file (default ``configs/gate.toml``)."""
+    from ..io_utils import read_toml
+
     path = Path(path) if path is not None else DEFAULT_CONFIG
-    if not path.is_file():
-        raise UserError(f"gate config {path} does not exist")
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as error:
-        raise UserError(f"{path}: malformed TOML: {error}") from None
-    except UnicodeDecodeError:
-        raise UserError(f"{path}: not a UTF-8 text file") from None
+    doc = read_toml(path, "gate config")
     return from_dict(doc, str(path), path.resolve().parent)

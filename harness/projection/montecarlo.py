@@ -40,7 +40,6 @@ import numpy as np
 from .. import backend
 from .. import conventions as cv
 from ..envmap.environment import Environment
-from ..sh.basis import sh_basis_dr
 
 SAMPLERS = ("uniform", "stratified", "sobol", "importance")
 NESTED_SAMPLERS = ("uniform", "sobol", "importance")

@@ -297,7 +297,6 @@ def _trace_half(scene, camera, sample_ids: np.ndarray, rays: int, bounces: int, 
     path splits into ``split`` stratified continuations of weight 1/split.
     """
     import drjit as dr
-    import mitsuba as mi
     from scipy import sparse
 
     from ..sh.basis import sh_basis_dr

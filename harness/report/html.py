@@ -51,6 +51,13 @@ def _load_png(path: Path):
         return np.asarray(im.convert("RGB"))
 
 
+def _mosaic_png(rows) -> bytes | None:
+    """PNG of a grid of tiles (None = a gap), or None when every tile is missing."""
+    if all(t is None for r in rows for t in r):
+        return None
+    return png_bytes(mosaic(rows))
+
+
 def _grid_models_envmaps(images: Path, scenes, envmaps, degree: int):
     tiles = []
     for env in envmaps:
@@ -61,9 +68,7 @@ def _grid_models_envmaps(images: Path, scenes, envmaps, degree: int):
                     _load_png(images / f"{base}__q-none__L{degree}.png"),
                     _load_png(images / f"{base}__q-none__L{degree}__error.png")]
         tiles.append(row)
-    if all(t is None for r in tiles for t in r):
-        return None
-    return png_bytes(mosaic(tiles))
+    return _mosaic_png(tiles)
 
 
 def _grid_samples_degrees(images: Path, scene, env, sampler, window, counts, degrees, error: bool):
@@ -71,9 +76,7 @@ def _grid_samples_degrees(images: Path, scene, env, sampler, window, counts, deg
     base = f"{scene}__{env}"
     rows = [[_load_png(images / f"{base}__q-none__L{d}{suffix}.png") for d in degrees]]
     rows += [[_load_png(images / f"{base}__mc-{sampler}-{window}-N{n}__L{d}{suffix}.png") for d in degrees] for n in counts]
-    if all(t is None for r in rows for t in r):
-        return None
-    return png_bytes(mosaic(rows))
+    return _mosaic_png(rows)
 
 
 def _grid_transports(images: Path, scene, envmaps, degree: int, main_depth: int, prt_depths: dict):
@@ -91,9 +94,7 @@ def _grid_transports(images: Path, scene, envmaps, degree: int, main_depth: int,
                     _load_png(images / f"{base}__q-none{tag}__L{degree}.png"),
                     _load_png(images / f"{base}__q-none{tag}__L{degree}__error.png")]
         rows.append(row)
-    if all(t is None for r in rows for t in r):
-        return None
-    return png_bytes(mosaic(rows))
+    return _mosaic_png(rows)
 
 
 PRT_KINDS = ("shadowed", "interreflected")

@@ -61,6 +61,23 @@ def _shown_degrees(degrees):
     return wanted
 
 
+def _degree_axis(ax, title: str, metric: str) -> None:
+    """Log error axis against SH degree, in the report's style."""
+    ax.set_yscale("log")
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel("SH degree L", fontsize=8)
+    ax.set_ylabel(metric, fontsize=8)
+    ax.grid(True, alpha=0.25)
+    ax.tick_params(labelsize=7)
+
+
+def _finish_grid(axes, used: int, n_cols: int) -> None:
+    """Blank the unused cells of a subplot grid; legend in the first."""
+    for k in range(used, axes.size):
+        axes[k // n_cols, k % n_cols].axis("off")
+    axes[0, 0].legend(fontsize=6)
+
+
 def error_vs_samples(rows, scene: str, metric: str = "rel_rmse_debiased") -> bytes | None:
     """Log-log error vs N: rows = envmaps, columns = samplers, a line per degree (median, min-max band)."""
     mc = [r for r in rows if r["method"] == "mc" and r["scene"] == scene and r["window"] == "none" and _unshadowed(r)]
@@ -134,15 +151,8 @@ def error_vs_degree(rows, groups: dict, scene: str, metric: str = "rel_rmse_debi
         floor = groups.get(f"{scene} / {env}", {}).get("gt_noise_rel_rmse")
         if floor:
             ax.axhline(floor, color="tab:red", lw=1, ls="-.", label="GT noise floor")
-        ax.set_yscale("log")
-        ax.set_title(env, fontsize=9)
-        ax.set_xlabel("SH degree L", fontsize=8)
-        ax.set_ylabel(metric, fontsize=8)
-        ax.grid(True, alpha=0.25)
-        ax.tick_params(labelsize=7)
-    for k in range(len(envmaps), n_rows * n_cols):
-        axes[k // n_cols, k % n_cols].axis("off")
-    axes[0, 0].legend(fontsize=6)
+        _degree_axis(ax, env, metric)
+    _finish_grid(axes, len(envmaps), n_cols)
     fig.suptitle(f"{scene}: error vs SH degree", fontsize=10)
     return _png(fig)
 
@@ -234,14 +244,7 @@ def transport_comparison(rows, scene: str, metric: str = "rel_rmse_debiased") ->
         for depth, floor in floors.items():
             ax.axhline(floor, color="tab:red" if depth == 2 else "tab:purple", lw=0.9, ls="-.",
                        label=f"GT noise floor ({_depth_label(depth)})")
-        ax.set_yscale("log")
-        ax.set_title(env, fontsize=9)
-        ax.set_xlabel("SH degree L", fontsize=8)
-        ax.set_ylabel(metric, fontsize=8)
-        ax.grid(True, alpha=0.25)
-        ax.tick_params(labelsize=7)
-    for k in range(len(prt_envmaps), n_rows * n_cols):
-        axes[k // n_cols, k % n_cols].axis("off")
-    axes[0, 0].legend(fontsize=6)
+        _degree_axis(ax, env, metric)
+    _finish_grid(axes, len(prt_envmaps), n_cols)
     fig.suptitle(f"{scene}: unshadowed SH vs shadowed vs interreflected PRT", fontsize=10)
     return _png(fig)

@@ -231,7 +231,6 @@ def shade_lambertian(normals, coefficients, albedo) -> np.ndarray:
     -------
     ndarray (N, 3) float32 [W m^-2 sr^-1], a transposed view of channel-major storage.
     """
-    import drjit as dr
 
     m = backend.array_types()
     (x, y, z), n = _components(m, normals)

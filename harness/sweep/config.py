@@ -60,7 +60,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
@@ -344,13 +343,8 @@ def from_dict(doc: dict, source: str = "config") -> SweepConfig:
 
 def load_config(path=None) -> SweepConfig:
     """Read a sweep TOML file (default: ``configs/default-sweep.toml``)."""
+    from ..io_utils import read_toml
+
     path = Path(path) if path is not None else DEFAULT_CONFIG
-    if not path.is_file():
-        raise UserError(f"sweep config {path} does not exist")
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as error:
-        raise UserError(f"{path}: malformed TOML: {error}") from None
-    except UnicodeDecodeError:
-        raise UserError(f"{path}: not a UTF-8 text file") from None
+    doc = read_toml(path, "sweep config")
     return from_dict(doc, str(path))
