@@ -78,3 +78,18 @@ def read_toml(path, what: str) -> dict:
         raise UserError(f"{path}: malformed TOML: {error}") from None
     except UnicodeDecodeError:
         raise UserError(f"{path}: not a UTF-8 text file") from None
+
+
+def read_json(path, what: str, fix: str = ""):
+    """Parse a JSON file; a missing, malformed or non-UTF-8 file is a one-line :class:`UserError`.
+
+    ``what`` names the file's role in the message, ``fix`` (optional) says what to do.
+    """
+    path = Path(path)
+    tail = f"; {fix}" if fix else ""
+    if not path.is_file():
+        raise UserError(f"{what} {path} does not exist{tail}")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise UserError(f"{what} {path} is not valid JSON ({error}){tail}") from None

@@ -23,7 +23,6 @@ Metrics (lower is better for all):
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from pathlib import Path
@@ -49,13 +48,10 @@ def metrics_of(measurements) -> dict:
 
 def read_baseline(path) -> dict:
     """A validated baseline document; :class:`UserError` for a missing, malformed or foreign file."""
+    from ..io_utils import read_json
+
     path = Path(path)
-    if not path.is_file():
-        raise UserError(f"baseline {path} does not exist; create it with `shbench gate --update-baseline`")
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise UserError(f"baseline {path} is not valid JSON ({error}); regenerate it with --update-baseline") from None
+    doc = read_json(path, "baseline", "write it with `shbench gate --update-baseline`")
     if not isinstance(doc, dict) or doc.get("kind") != KIND:
         raise UserError(f"{path} is not a shbench gate baseline (kind {KIND!r} missing)")
     version = doc.get("api_version")

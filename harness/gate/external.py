@@ -57,7 +57,6 @@ named convention.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -186,13 +185,10 @@ def load_external(path, convention: str | None = None, envmap: str | None = None
     """
     from .config import _check_envmap, parse_lighting
 
+    from ..io_utils import read_json
+
     path = Path(path)
-    if not path.is_file():
-        raise UserError(f"coefficients file {path} does not exist")
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise UserError(f"{path} is not a JSON file ({error})") from None
+    doc = read_json(path, "coefficients file")
     named = None
     file_envmap = None
     if isinstance(doc, dict):

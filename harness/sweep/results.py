@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from pathlib import Path
 
@@ -112,13 +111,10 @@ def write_results_json(path, document: dict) -> None:
 
 
 def read_results_json(path) -> dict:
+    from ..io_utils import read_json
+
     path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path} does not exist; is this a shbench results folder?")
-    try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as error:
-        raise UserError(f"{path} is not valid JSON ({error})") from None
+    doc = read_json(path, "results file", "is this a shbench results folder?")
     version = doc.get("api_version")
     if version != RESULTS_API_VERSION:
         raise UserError(f"{path} has results api_version {version!r}; this shbench reads version "
