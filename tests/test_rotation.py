@@ -184,6 +184,27 @@ def test_factored_application_equals_the_blocks(rng):
                                    rtol=0, atol=recurrence_rounding(40) * np.abs(c).sum(0).max())
 
 
+def test_quarter_turn_about_y_applies_with_one_j_product_per_band(rng):
+    """beta = 90 deg exactly (the quadrature's map-frame change): A = Z(alpha) J Z(gamma), against the blocks.
+
+    The blocks go through the general factorisation (two J products); the
+    quadrature's fixed frame rotation (det -1) and quarter-turn composites with
+    generic z angles all take the one-product path.
+    """
+    from harness.projection.quadrature import ENVMAP_TO_POLAR
+    from harness.sh.rotation import SHRotation, apply_band_matrices
+
+    quarter = rotation_matrix([0, 1, 0], 90)
+    cases = [ENVMAP_TO_POLAR.T, -ENVMAP_TO_POLAR.T, quarter,
+             rotation_matrix([0, 0, 1], 37) @ quarter @ rotation_matrix([0, 0, 1], -151)]
+    for Q in cases:
+        rotation = SHRotation.of(Q)
+        assert rotation.angles[1] == 0.5 * math.pi
+        c = rng.normal(size=(n_coefficients(40), 2))
+        np.testing.assert_allclose(rotation.apply(c), apply_band_matrices(band_matrices(Q, 40), c),
+                                   rtol=0, atol=recurrence_rounding(40) * np.abs(c).sum(0).max())
+
+
 def test_a_reflection_flips_odd_bands_of_its_rotation():
     Q = rotation_matrix([2, -1, 3], 251)
     for l, (a, b) in enumerate(zip(band_matrices(-Q, 9), band_matrices(Q, 9))):

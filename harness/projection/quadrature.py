@@ -40,8 +40,16 @@ map at degree 8: 3-5 ms against 26 ms for a full-map FFT):
   ``s_j +- s_{H-1-j}``, then one small product per m. This replaced a
   Gauss-Legendre rule on every interval, whose table took 1.3 s to build at
   4096 x 2048, L = 128 (at load 4.6-9; now 0.3 s at load 16) and 69 MB to keep (now 6.5 MB).
+* The row spectra are written straight into the column stage's layout
+  (:func:`_row_spectrum`: per row, the even-m then the odd-m complex
+  integrals, ordered (m, channel)), so the equator fold is two whole-array
+  additions and each class's moments one product on a contiguous column
+  range (no gathers; measured at 4096 x 2048, L = 256: the former per-class
+  fancy-index gathers and transposes took as long as the products).
 * The frame change is one :class:`~harness.sh.rotation.SHRotation` per
-  ``to_world`` (cached), applied in factored form: O(L^3 C).
+  ``to_world`` (cached), applied in factored form: O(L^3 C); for the
+  identity ``to_world`` its Euler beta is exactly 90 deg, so one J product
+  per band (:meth:`~harness.sh.rotation.SHRotation.apply`).
 
 Everything stays float64: the result is the exact integral to float64
 rounding (tests compare against an independent Gauss product rule at 1e-12).
@@ -405,6 +413,61 @@ def _use_fft(width: int, degree: int) -> bool:
     return 16 * width * (degree + 1) > FFT_MIN_TABLE_BYTES and degree <= width // 2
 
 
+def _class_offsets(degree: int) -> tuple[int, int]:
+    """(n_0, n_1): how many m of each parity (block mpar of :func:`_row_spectrum` starts at column ``mpar * 2 C n_0``)."""
+    return degree // 2 + 1, (degree + 1) // 2
+
+
+def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.ndarray:
+    """(H, 2 C (L+1)) float64: the exact row integrals of :func:`_row_transform`, in the column stage's layout.
+
+    Row j holds two blocks, even m then odd m; block mpar is (n_mpar, C) complex,
+    ``[i, c] = int row_j,c(phi) e^{-i m phi} dphi`` with m = mpar + 2 i, i.e. the
+    pairs (cos integral, minus the sin integral) ordered (m, channel, part). So
+    every class of the column stage reads one contiguous column range of this matrix.
+    """
+    height, width, channels = bitmap.shape
+    n = degree + 1
+    n0, n1 = _class_offsets(degree)
+    if method == "auto":
+        method = "fft" if _use_fft(width, degree) else "dft"
+    if method == "fft" and degree > width // 2:
+        raise ValueError(f"the FFT row transform needs degree <= W/2 = {width // 2}, got {degree}")
+    if method not in ("dft", "fft"):
+        raise ValueError(f"method must be 'auto', 'dft' or 'fft', got {method!r}")
+    out = np.empty((height, channels * n), dtype=np.complex128)
+    blocks = [out[:, :channels * n0].reshape(height, n0, channels),
+              out[:, channels * n0:].reshape(height, n1, channels)]
+    rows = max(1, min(height, CHUNK_ELEMENTS // max(1, width * channels)))
+    buffer = np.empty((rows, channels, width))
+    if method == "fft":
+        factors = _fft_factors(width, degree)
+        parity_factors = [factors[mpar::2, None] for mpar in (0, 1)]
+        for r0 in range(0, height, rows):
+            r1 = min(height, r0 + rows)
+            chunk = buffer[: r1 - r0]
+            chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
+            spectrum = _rfft_rows(chunk.reshape(-1, width)).reshape(r1 - r0, channels, -1)  # 2-D FFT: faster than over a 3-D axis
+            for mpar, block in enumerate(blocks):  # weights, class split and (m, C) order in one pass
+                np.multiply(spectrum[:, :, mpar:n:2].transpose(0, 2, 1), parity_factors[mpar], out=block[r0:r1])
+        return out.view(np.float64)
+    table = _row_table(width, degree)
+    k = table.shape[1]
+    product = np.empty((rows * channels, k))
+    with _blas_threads(2.0 * height * channels * width * k):
+        for r0 in range(0, height, rows):
+            r1 = min(height, r0 + rows)
+            chunk = buffer[: r1 - r0]
+            chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
+            part = product[: (r1 - r0) * channels]
+            np.matmul(chunk.reshape(-1, width), table, out=part)
+            part = part.reshape(r1 - r0, channels, k)
+            for mpar, block in enumerate(blocks):
+                block[r0:r1].real = part[:, :, mpar:n:2].transpose(0, 2, 1)
+                np.negative(part[:, :, n + mpar::2].transpose(0, 2, 1), out=block[r0:r1].imag)
+    return out.view(np.float64)
+
+
 def _row_transform(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.ndarray:
     """(H, C, 2 (L+1)) float64: exact  int row(phi) {cos, sin}(m phi) dphi.
 
@@ -412,39 +475,18 @@ def _row_transform(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.
     ``"fft"`` (a real FFT of each row, then the exact weights of
     :func:`_fft_factors` on bins 0..L; needs L <= W / 2) or ``"auto"`` (the
     faster one, :func:`_use_fft`). Both give the same integrals to float64
-    rounding.
+    rounding. (The projection reads :func:`_row_spectrum`'s layout; this is the same numbers by (C, part, m).)
     """
-    height, width, channels = bitmap.shape
+    bitmap = np.asarray(bitmap)
+    height, _, channels = bitmap.shape
     n = degree + 1
-    if method == "auto":
-        method = "fft" if _use_fft(width, degree) else "dft"
-    if method == "fft" and degree > width // 2:
-        raise ValueError(f"the FFT row transform needs degree <= W/2 = {width // 2}, got {degree}")
+    n0, n1 = _class_offsets(degree)
+    spectrum = _row_spectrum(bitmap, degree, method).view(np.complex128)
     out = np.empty((height, channels, 2 * n))
-    rows = max(1, min(height, CHUNK_ELEMENTS // max(1, width * channels)))
-    buffer = np.empty((rows, channels, width))
-    if method == "fft":
-        factors = _fft_factors(width, degree)
-        for r0 in range(0, height, rows):
-            r1 = min(height, r0 + rows)
-            chunk = buffer[: r1 - r0]
-            chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
-            spectrum = _rfft_rows(chunk.reshape(-1, width))[:, :n]  # 2-D: faster than over a 3-D axis
-            spectrum *= factors
-            spectrum = spectrum.reshape(r1 - r0, channels, n)
-            out[r0:r1, :, :n] = spectrum.real
-            np.negative(spectrum.imag, out=out[r0:r1, :, n:])
-        return out
-    if method != "dft":
-        raise ValueError(f"method must be 'auto', 'dft' or 'fft', got {method!r}")
-    table = _row_table(width, degree)
-    k = table.shape[1]
-    with _blas_threads(2.0 * height * channels * width * k):
-        for r0 in range(0, height, rows):
-            r1 = min(height, r0 + rows)
-            chunk = buffer[: r1 - r0]
-            chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
-            np.matmul(chunk.reshape(-1, width), table, out=out[r0:r1].reshape(-1, k))
+    for mpar, (start, count) in enumerate(((0, n0), (channels * n0, n1))):
+        block = spectrum[:, start:start + channels * count].reshape(height, count, channels).transpose(0, 2, 1)
+        out[:, :, mpar:n:2] = block.real
+        out[:, :, n + mpar::2] = -block.imag
     return out
 
 
@@ -466,41 +508,59 @@ def _world_rotation(matrix_bytes: bytes) -> SHRotation:
     return SHRotation.of(matrix @ ENVMAP_TO_POLAR.T)
 
 
+@functools.lru_cache(maxsize=8)
+def _column_plan(height: int, degree: int, channels: int) -> tuple:
+    """Per class (mpar, p) of (H, L): what :func:`project_latlong_polar` reads, prepared once (read-only).
+
+    ``(parity, start, width, table, stack, take, cos_index, sin_take, sin_index)``: the class's
+    columns ``start:start + width`` of the folded :func:`_row_spectrum` (its m, in order), its
+    moment table (contiguous, rows ks) and the batched Legendre Fourier stack of :func:`_fourier_batched`.
+    """
+    t_cos, t_sin = _column_weights_by_m(height, degree).tables
+    n0, _ = _class_offsets(degree)
+    plan = []
+    for (mpar, parity), batch in _fourier_batched(degree).items():
+        if batch is None:
+            continue
+        stack, ks, ms, take, cos_index, sin_take, sin_index = batch
+        table = np.ascontiguousarray((t_cos if mpar else t_sin)[ks])  # (n_k, J)
+        table.setflags(write=False)
+        start = mpar * 2 * channels * n0
+        plan.append((parity, start, 2 * channels * len(ms), table, stack, take, cos_index, sin_take, sin_index))
+    return tuple(plan)
+
+
 def project_latlong_polar(bitmap: np.ndarray, degree: int) -> np.ndarray:
     """Exact projection ((L+1)^2, C) float64 onto the map's own +Y-polar basis.
 
-    Rows: :func:`_row_transform`. Columns (:class:`ColumnWeights`): the
-    spectrum of each m is folded about the equator (``s_j +- s_{H-1-j}``), its
-    theta moments are four matrix products (one per class (m % 2, (l-m) % 2),
-    all m of the class at once), then one batched product per class with the
-    Legendre Fourier coefficients of all its m (zero-padded to one stack).
+    Rows: :func:`_row_spectrum` (already in class order). Columns
+    (:class:`ColumnWeights`): the row spectra are folded about the equator
+    (``s_j +- s_{H-1-j}``, two additions over the whole spectrum), the theta
+    moments of each class (m % 2, (l-m) % 2) are one matrix product on a
+    contiguous column range of the fold (all m of the class at once), then
+    one batched product per class with the Legendre Fourier coefficients of
+    all its m (zero-padded to one stack).
     """
     bitmap = np.asarray(bitmap)
     height, _, channels = bitmap.shape
     n = degree + 1
-    weights = _column_weights_by_m(height, degree)
-    t_cos, t_sin = weights.tables
-    batched = _fourier_batched(degree)
-    spectrum = _row_transform(bitmap, degree)  # (H, C, 2n): cos parts m = 0..L, then sin parts
-    J = t_cos.shape[1]
+    if height < 2:
+        raise ValueError(f"a lat-long map needs at least 2 rows, got {height}")
+    plan = _column_plan(height, degree, channels)
+    spectrum = _row_spectrum(bitmap, degree)  # (H, 2 C n), class layout
+    J = (height - 1) // 2 + 1
     mirrored = spectrum[::-1][:J]  # row H-1-j at j
+    folded = (np.add(spectrum[:J], mirrored), np.subtract(spectrum[:J], mirrored))  # s_j +- s_{H-1-j}
+    del spectrum, mirrored
     polar = np.zeros((n_coefficients(degree), channels))
     with _blas_threads(2.0 * (degree + 2) * J * 2 * n * channels):
-        for parity, sign in ((0, 1.0), (1, -1.0)):
-            folded = spectrum[:J] + sign * mirrored  # s_j + (-1)^(l-m) s_{H-1-j}, (J, C, 2n)
-            for mpar in (0, 1):
-                batch = batched[(mpar, parity)]
-                if batch is None:
-                    continue
-                stack, ks, ms, take, cos_index, sin_take, sin_index = batch
-                table = (t_cos if mpar else t_sin)[ks]  # (n_k, J)
-                columns = np.concatenate([ms, n + ms])  # cos phi parts, then sin phi parts
-                moments = table @ folded[:, :, columns].reshape(J, -1)  # (n_k, C * 2 len(ms))
-                moments = moments.reshape(len(ks), channels, 2, len(ms)).transpose(3, 0, 2, 1)  # (m, k, part, C)
-                part = np.matmul(stack, moments.reshape(len(ms), len(ks), 2 * channels))  # (m, rows, 2C)
-                part = part.reshape(-1, 2 * channels)
-                polar[cos_index] = part[take, :channels]
-                polar[sin_index] = part[sin_take, channels:]
+        for parity, start, width, table, stack, take, cos_index, sin_take, sin_index in plan:
+            moments = table @ folded[parity][:, start:start + width]  # (n_k, len(ms) * 2 C): (m, C, part)
+            count = stack.shape[0]
+            moments = moments.reshape(len(table), count, 2 * channels).transpose(1, 0, 2)  # (m, k, 2C)
+            part = np.matmul(stack, moments).reshape(-1, 2 * channels)  # (m * rows, (C, part))
+            polar[cos_index] = part[take, 0::2]
+            polar[sin_index] = -part[sin_take, 1::2]  # the layout holds minus the sin integral
     return polar
 
 

@@ -319,14 +319,29 @@ class SHRotation:
         """Rotated coefficients ((L+1)^2,) or ((L+1)^2, C) float64: band l times A^l.
 
         The three z rotations act on all bands at once (elementwise with the
-        (l, -m) mirror); only the two J products go band by band.
+        (l, -m) mirror); only the two J products go band by band. When beta is
+        exactly 90 deg (the quadrature's fixed map-frame change is such a
+        rotation) ``Ry(beta)`` is the y quarter turn of J itself, so
+        ``A = Z(alpha) J Z(gamma)``: two z rotations and one J product per band.
         """
         c = np.asarray(coefficients, dtype=np.float64)
         degree = degree_of(c.shape[0])
         alpha, beta, gamma = self.angles
+        blocks = _j_compact(degree)
+        if beta == 0.5 * math.pi:  # Ry(beta) is Ry(90) itself: A = Z(alpha) J Z(gamma), one J product per band
+            x = _z_all(c.reshape(c.shape[0], -1), degree, gamma)
+            y = np.empty_like(x)
+            with _one_blas_thread():
+                for l, parts in enumerate(blocks):
+                    xs, ys = x[l * l:(l + 1) ** 2], y[l * l:(l + 1) ** 2]
+                    for rows, cols, j in parts:
+                        ys[rows] = j @ xs[cols]
+            y = _z_all(y, degree, alpha)
+            if self.reflection:
+                y *= _odd_band_signs(degree)
+            return y.reshape(c.shape)
         x = _z_all(c.reshape(c.shape[0], -1), degree, gamma - 0.5 * math.pi)
         y = np.empty_like(x)
-        blocks = _j_compact(degree)
         with _one_blas_thread():
             for l, parts in enumerate(blocks):
                 xs, ys = x[l * l:(l + 1) ** 2], y[l * l:(l + 1) ** 2]
