@@ -5,7 +5,7 @@ import types
 import numpy as np
 
 from harness.envmap import synthetic
-from harness.projection import project_mc_nested
+from harness.projection import project, project_mc_nested
 from harness.sweep import run as sweep_run
 
 
@@ -27,3 +27,40 @@ def test_groups_with_the_same_lighting_share_mc_coefficients_and_rotated_lightin
         np.testing.assert_array_equal(c[n], direct[n].values)  # what the group would have computed itself
     assert not np.allclose(c[1000], a[1000])
     assert sweep_run._mc_sets(_ctx(env), "uniform", 4, (100, 1000), 2) is not a  # another seed is another set
+
+
+def test_scenes_with_the_same_lighting_share_its_windowed_points_and_they_equal_a_direct_computation():
+    from harness.conventions import n_coefficients
+    from harness.sh.windows import apply_window, sphere_irradiance_batch
+    from harness.sweep.plan import Group, Unit
+
+    env, _ = synthetic.band_limited(3, seed=2, height=32)
+    exact = project(env, 4).values
+    config = types.SimpleNamespace(max_degree=4, samples=[100])
+    unit = Unit(Group("sphere", "x"), "quadrature", "auto")
+    ctx_a = types.SimpleNamespace(env=env, memo={}, exact=exact)
+    ctx_b = types.SimpleNamespace(env=env, memo={}, exact=exact)  # another scene, the same lighting
+    sweep_run._LIGHTING_POINTS.clear()
+    a = sweep_run._lighting_points(ctx_a, unit, config, (0, 1, 2, 4))
+    assert sweep_run._lighting_points(ctx_b, Unit(Group("cube", "x"), "quadrature", "auto"), config,
+                                      (0, 1, 2, 4)) is a
+    assert sweep_run._lighting_points(ctx_b, Unit(Group("cube", "x"), "quadrature", "hann"), config,
+                                      (0, 1, 2, 4)) is not a  # another window is another batch
+    for p, degree in enumerate((0, 1, 2, 4)):
+        k = n_coefficients(degree)
+        direct, strength = apply_window(exact[:k], "auto")
+        np.testing.assert_array_equal(a.coefficients[:k, :, p], direct)
+        assert not a.coefficients[k:, :, p].any()
+        assert a.points[p] == (None, degree, float(strength), 0.0)
+    sphere = sphere_irradiance_batch(a.coefficients)
+    np.testing.assert_array_equal(a.sphere_negative, (sphere < 0).any(axis=1).mean(axis=0))
+
+
+def test_the_fibonacci_basis_of_a_lower_degree_is_a_prefix_of_the_held_one():
+    from harness.sh import windows
+    from harness.sh.basis import sh_basis
+
+    windows._FIBONACCI_BASES.clear()
+    for degree in (3, 0, 17, 5):  # 17 > the held minimum degree: recomputed at 17, then sliced
+        got = windows._fibonacci_basis_n(512, degree)
+        np.testing.assert_array_equal(got, sh_basis(windows.fibonacci_sphere(512), degree))

@@ -84,9 +84,8 @@ def fibonacci_sphere(n: int = FIBONACCI_POINTS) -> np.ndarray:
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], -1)
 
 
-@functools.lru_cache(maxsize=8)
 def _fibonacci_basis(degree: int):
-    return sh_basis(fibonacci_sphere(), degree)
+    return _fibonacci_basis_n(FIBONACCI_POINTS, degree)
 
 
 def irradiance_on_sphere(coefficients) -> np.ndarray:
@@ -233,9 +232,22 @@ def sphere_irradiance_batch(coefficients) -> np.ndarray:
     return (basis @ scaled).reshape(basis.shape[0], *c.shape[1:])
 
 
-@functools.lru_cache(maxsize=8)
-def _fibonacci_basis_n(n: int, degree: int):
-    return sh_basis(fibonacci_sphere(n), degree)
+def _fibonacci_basis_n(n: int, degree: int) -> np.ndarray:
+    """SH basis (n, (degree+1)^2) at ``n`` Fibonacci directions: a column prefix of the cached highest degree.
+
+    The basis is ordered by band, and a band's values do not depend on the
+    degree it was computed to (tested), so every lower degree is a view.
+    """
+    held = _FIBONACCI_BASES.get(n)
+    if held is None or degree_of(held.shape[1]) < degree:
+        held = sh_basis(fibonacci_sphere(n), max(degree, FIBONACCI_MIN_DEGREE))
+        held.flags.writeable = False
+        _FIBONACCI_BASES[n] = held
+    return held[:, : (degree + 1) ** 2]
+
+
+FIBONACCI_MIN_DEGREE = 16  # the basis is computed at least to this degree (8192 x 289 doubles: 19 MB)
+_FIBONACCI_BASES: dict = {}
 
 
 def negative_irradiance(coefficients) -> tuple[float, float]:

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__, backend
-from ..conventions import rec709_luminance
+from ..conventions import n_coefficients, rec709_luminance
 from ..errors import UserError
 from ..metrics import finite_or_none as _finite, judged_statistics, point_statistics
 from ..io_utils import write_json_atomic
@@ -420,8 +420,7 @@ def _mc_sets(ctx: GroupContext, sampler: str, seed: int, samples: tuple, degree:
     """
     from ..projection import project_mc_nested
 
-    lighting = ctx.memo.get(("lighting",)) or ctx.memo.setdefault(("lighting",), ctx.env.content_hash())
-    key = (lighting, sampler, seed, samples, degree)
+    key = (_lighting_key(ctx), sampler, seed, samples, degree)
     if key in _MC_SETS:
         _MC_SETS.move_to_end(key)
         return _MC_SETS[key]
@@ -432,14 +431,68 @@ def _mc_sets(ctx: GroupContext, sampler: str, seed: int, samples: tuple, degree:
     return sets
 
 
-def _windowed(ctx: GroupContext, unit: Unit, n_samples, degree: int, coefficients) -> tuple[np.ndarray, float]:
-    """:func:`harness.sh.windows.apply_window`, once per (source, N, degree, window) of a group."""
-    from ..sh.windows import apply_window
+@dataclass(frozen=True)
+class LightingPoints:
+    """What the points of one unit owe to the lighting alone (not to the scene): shared by every scene.
 
-    key = ("window",) + unit.source + (n_samples, degree, unit.window)
-    if key not in ctx.memo:
-        ctx.memo[key] = apply_window(coefficients, unit.window)
-    return ctx.memo[key]
+    ``points`` [(n_samples, degree, window strength, coefficient rel. L2 error)],
+    ``coefficients`` (K_max, 3, P) windowed and zero-padded, and per point the
+    radiance error over the sphere and the sign/minimum of the irradiance on
+    4096 Fibonacci directions (:func:`harness.sh.windows.sphere_irradiance_batch`).
+    """
+
+    points: tuple
+    coefficients: np.ndarray
+    radiance_error: np.ndarray
+    sphere_negative: np.ndarray
+    sphere_min: np.ndarray
+
+
+_LIGHTING_POINTS: OrderedDict = OrderedDict()  # (envmap content, source, window, degrees, K) -> LightingPoints
+_LIGHTING_POINTS_MAX = 512  # ~0.2 MB each at degree 16 with 28 points
+
+
+def _lighting_points(ctx: GroupContext, unit: Unit, config: SweepConfig, degrees) -> LightingPoints:
+    """The unit's windowed coefficient batch and its lighting-only metrics, once per lighting in this process.
+
+    Windows (the auto window's bisection above all), sphere irradiance and
+    radiance errors depend on the coefficients alone, so the five scenes of an
+    envmap share them. Deterministic, so sharing changes no number.
+    """
+    from ..sh.windows import apply_window, sphere_irradiance_batch
+
+    k_max = n_coefficients(config.max_degree)
+    key = (_lighting_key(ctx), unit.source, unit.window, tuple(degrees), k_max)
+    if key in _LIGHTING_POINTS:
+        _LIGHTING_POINTS.move_to_end(key)
+        return _LIGHTING_POINTS[key]
+    points, batch = [], []
+    for n_samples, full in _coefficient_sets(ctx, unit, config).items():
+        for degree in degrees:
+            k = n_coefficients(degree)
+            coeffs, strength = apply_window(full[:k], unit.window)
+            padded = np.zeros((k_max, 3))
+            padded[:k] = coeffs
+            error = float(np.linalg.norm(full[:k] - ctx.exact[:k]) / np.linalg.norm(ctx.exact[:k]))
+            points.append((n_samples, degree, float(strength), error))
+            batch.append(padded)
+    coefficients = np.stack(batch, axis=-1)  # (K, 3, P)
+    coefficients.flags.writeable = False
+    sphere = sphere_irradiance_batch(coefficients)  # (D, 3, P)
+    mean_e = math.pi * rec709_luminance(coefficients[0].T) / math.sqrt(4 * math.pi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sphere_min = rec709_luminance(np.moveaxis(sphere, 1, -1)).min(axis=0) / mean_e
+    lighting = LightingPoints(tuple(points), coefficients, _radiance_errors(ctx, coefficients),
+                              (sphere < 0).any(axis=1).mean(axis=0), sphere_min)
+    _LIGHTING_POINTS[key] = lighting
+    while len(_LIGHTING_POINTS) > _LIGHTING_POINTS_MAX:
+        _LIGHTING_POINTS.popitem(last=False)
+    return lighting
+
+
+def _lighting_key(ctx: GroupContext) -> str:
+    """The content hash of the group's lighting (bitmap and rotation), once per group."""
+    return ctx.memo.get(("lighting",)) or ctx.memo.setdefault(("lighting",), ctx.env.content_hash())
 
 
 def _wants_perceptual(unit: Unit, config: SweepConfig) -> bool:
@@ -474,27 +527,13 @@ def _unit_rows(ctx: GroupContext, unit: Unit, config: SweepConfig, images: list 
                probe: bool = False) -> list[dict]:
     """:func:`run_unit`; ``probe``: the error statistics only (no SSIM/FLIP, no images), for the
     progressive ground truth."""
-    from ..conventions import n_coefficients
     from ..metrics import error_statistics_batch, flip_masked, ssim_masked
-    from ..sh.windows import sphere_irradiance_batch
 
-    k_max = n_coefficients(config.max_degree)
     judge = ctx.judge_of(unit.transport, config)
     transfer = ctx.transfers[unit.transport]
     mask = judge.mask
-    points, batch = [], []
-    degrees = config.degrees_of(unit.method, unit.transport)
-    for n_samples, full in _coefficient_sets(ctx, unit, config).items():
-        for degree in degrees:
-            k = n_coefficients(degree)
-            coeffs, strength = _windowed(ctx, unit, n_samples, degree, full[:k])
-            padded = np.zeros((k_max, 3))
-            padded[:k] = coeffs
-            error = float(np.linalg.norm(full[:k] - ctx.exact[:k]) / np.linalg.norm(ctx.exact[:k]))
-            points.append((n_samples, degree, strength, error))
-            batch.append(padded)
-    coefficients = np.stack(batch, axis=-1)  # (K, 3, P)
-    radiance_error = _radiance_errors(ctx, coefficients)
+    lighting = _lighting_points(ctx, unit, config, config.degrees_of(unit.method, unit.transport))
+    coefficients = lighting.coefficients
     shaded = transfer.shade(coefficients[:transfer.matrix.shape[-1]])  # (M_gbuffer, 3, P); PRT: to prt.degrees
     pixels, rgb, lum = judged_statistics(judge, shaded)
     y = judge.y
@@ -509,16 +548,11 @@ def _unit_rows(ctx: GroupContext, unit: Unit, config: SweepConfig, images: list 
         cross = (rgb["rel_rmse_debiased"] if other is judge else error_statistics_batch(
             other.y, shaded[other.judged], other.var)["rel_rmse_debiased"])
     negative = (pixels < 0).any(axis=1).mean(axis=0)
-    sphere = sphere_irradiance_batch(coefficients)  # (D, 3, P)
-    sphere_neg = (sphere < 0).any(axis=1).mean(axis=0)
-    mean_e = math.pi * rec709_luminance(coefficients[0].T) / math.sqrt(4 * math.pi)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        sphere_min = rec709_luminance(np.moveaxis(sphere, 1, -1)).min(axis=0) / mean_e
     perceptual = _wants_perceptual(unit, config) and not probe
     if probe:
         images = None
     rows = []
-    for p, (n_samples, degree, strength, coeff_error) in enumerate(points):
+    for p, (n_samples, degree, strength, coeff_error) in enumerate(lighting.points):
         row = {"scene": unit.group.scene, "envmap": unit.group.envmap, "method": unit.method,
                "sampler": unit.sampler, "n_samples": n_samples, "seed": unit.seed, "window": unit.window,
                "transport": unit.transport, "degree": degree, "gt_max_depth": judge.max_depth,
@@ -526,10 +560,10 @@ def _unit_rows(ctx: GroupContext, unit: Unit, config: SweepConfig, images: list 
                "reference": judge.kind, "resolved": bool(rgb["resolved"][p])}
         row.update(point_statistics(rgb, lum, p))
         row["negative_fraction"] = float(negative[p])
-        row["sphere_negative_fraction"] = float(sphere_neg[p])
-        row["sphere_min_irradiance_rel"] = _finite(sphere_min[p])
+        row["sphere_negative_fraction"] = float(lighting.sphere_negative[p])
+        row["sphere_min_irradiance_rel"] = _finite(lighting.sphere_min[p])
         row["coeff_rel_error"] = coeff_error
-        row["radiance_rel_l2"] = _finite(radiance_error[p])
+        row["radiance_rel_l2"] = _finite(lighting.radiance_error[p])
         row["window_strength"] = float(strength)
         row["transfer_noise_rel_rmse"] = None if transfer_noise is None else _finite(transfer_noise[p])
         row["interreflected_gt_rel_rmse_debiased"] = None if cross is None else _finite(cross[p])
