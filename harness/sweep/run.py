@@ -448,7 +448,7 @@ class LightingPoints:
     sphere_min: np.ndarray
 
 
-_LIGHTING_POINTS: OrderedDict = OrderedDict()  # (envmap content, source, window, degrees, K) -> LightingPoints
+_LIGHTING_POINTS: OrderedDict = OrderedDict()  # (lighting, coefficients' digest, N, window, degrees, K)
 _LIGHTING_POINTS_MAX = 512  # ~0.2 MB each at degree 16 with 28 points
 
 
@@ -456,18 +456,21 @@ def _lighting_points(ctx: GroupContext, unit: Unit, config: SweepConfig, degrees
     """The unit's windowed coefficient batch and its lighting-only metrics, once per lighting in this process.
 
     Windows (the auto window's bisection above all), sphere irradiance and
-    radiance errors depend on the coefficients alone, so the five scenes of an
-    envmap share them. Deterministic, so sharing changes no number.
+    radiance errors depend on the lighting and its coefficients alone, so the
+    five scenes of an envmap share them: keyed by the lighting's content and
+    the coefficient arrays' bytes, sharing changes no number.
     """
     from ..sh.windows import apply_window, sphere_irradiance_batch
 
     k_max = n_coefficients(config.max_degree)
-    key = (_lighting_key(ctx), unit.source, unit.window, tuple(degrees), k_max)
+    sets = _coefficient_sets(ctx, unit, config)
+    key = (_lighting_key(ctx), _arrays_digest([ctx.exact, *sets.values()]), tuple(sets), unit.window,
+           tuple(degrees), k_max)
     if key in _LIGHTING_POINTS:
         _LIGHTING_POINTS.move_to_end(key)
         return _LIGHTING_POINTS[key]
     points, batch = [], []
-    for n_samples, full in _coefficient_sets(ctx, unit, config).items():
+    for n_samples, full in sets.items():
         for degree in degrees:
             k = n_coefficients(degree)
             coeffs, strength = apply_window(full[:k], unit.window)
@@ -488,6 +491,18 @@ def _lighting_points(ctx: GroupContext, unit: Unit, config: SweepConfig, degrees
     while len(_LIGHTING_POINTS) > _LIGHTING_POINTS_MAX:
         _LIGHTING_POINTS.popitem(last=False)
     return lighting
+
+
+def _arrays_digest(arrays) -> bytes:
+    """A digest of the arrays' shapes and bytes: the key of what is computed from them alone."""
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=20)
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(repr((a.dtype.str, a.shape)).encode())
+        h.update(a.data)
+    return h.digest()
 
 
 def _lighting_key(ctx: GroupContext) -> str:
@@ -641,6 +656,51 @@ def write_images(files, images_dir: Path) -> None:
 
 
 # ------------------------------------------------------------------ the sweep
+class UnitWriter:
+    """Writes finished units on one background thread, in the order they were submitted.
+
+    A unit's files (images, then its part, then its record) take ~10 ms of
+    compression and fsync per image, most of it outside the GIL, so writing
+    beside the next unit's computation keeps the second core and the disk busy
+    instead of the sweep waiting. A write that raises stops the writing: every
+    later :meth:`submit` raises it (the executor reports those groups), and
+    :meth:`close` raises it if nothing did. ``close`` waits for every unit
+    submitted before it (also after Ctrl-C, so that computed units are kept).
+    """
+
+    def __init__(self, write, max_pending: int = 16):
+        import queue
+        import threading
+
+        self._write, self._error, self._raised = write, None, False
+        self._queue = queue.Queue(maxsize=max_pending)
+        self._thread = threading.Thread(target=self._loop, name="shbench-unit-writer", daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        while (item := self._queue.get()) is not None:
+            if self._error is None:
+                try:
+                    self._write(item)
+                except BaseException as error:  # noqa: B036 -- re-raised in the submitting thread
+                    self._error = error
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            self._raised = True
+            raise self._error
+
+    def submit(self, item) -> None:
+        self._raise()
+        self._queue.put(item)
+
+    def close(self, raise_error: bool = True) -> None:
+        self._queue.put(None)
+        self._thread.join()
+        if raise_error and not self._raised:
+            self._raise()
+
+
 @dataclass
 class SweepResult:
     n_points: int  # rows of results.csv
@@ -808,7 +868,7 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
     resumed = len(units) - len(pending)
     bar = _progress(len(units), resumed, progress)
 
-    def on_result(result: UnitResult) -> None:
+    def write_unit(result: UnitResult) -> None:
         write_images(result.images, images_dir)
         record = dict(result.doc)
         rows = record.pop("rows")
@@ -821,10 +881,16 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
     for unit in pending:
         by_group.setdefault(unit.group, []).append(unit)
     tasks = [(group, group_units, config) for group, group_units in by_group.items()]
+    writer = UnitWriter(write_unit)
     try:
-        failures = executor.run(tasks, on_result, lambda group: bar.set_description(f"{group.label}: ground truth"))
-    finally:
+        failures = executor.run(tasks, writer.submit,
+                                lambda group: bar.set_description(f"{group.label}: ground truth"))
+    except BaseException:
+        writer.close(raise_error=False)  # what was computed is still written: resume keeps it
         bar.close()
+        raise
+    writer.close()
+    bar.close()
 
     finished, groups = [], {}
     for unit in units:
