@@ -23,9 +23,11 @@ mapping (for ``uniform``, ``stratified``, ``sobol``, from the numpy unit-square
 points, in float64 as numpy would), Mitsuba's bilinear radiance lookup, the
 basis and the sums. Each kernel lane owns one segment of :data:`SEGMENT`
 consecutive samples and loops over them (a symbolic loop), accumulating
-L Y / p for every coefficient and channel in float64 registers; numpy then
-adds the per-segment sums in a fixed order. No atomics, no per-sample Python
-work, and the result is bitwise reproducible whatever the thread schedule.
+L Y / p for every coefficient and channel in float32 (four samples summed in
+registers, then added to the segment's sum: 64 additions a segment); numpy
+then adds the per-segment sums in float64 in a fixed order. No atomics, no
+per-sample Python work, and the result is bitwise reproducible whatever the
+thread schedule.
 
 Where the time goes (measured at L = 8, 1e6 samples, kernel times from
 Dr.Jit's history on the loaded 2-core machine): the radiance lookup is most
@@ -35,12 +37,27 @@ one packet gather of RGBA (four floats) rather than three scalar gathers,
 and the rotation is read once outside the loop: 475 -> 367 ms. A variant
 that kept at most 27 sums per pass in registers and re-read every sample
 once per pass was slower (its re-reads are gathers: 598 ms for the sums alone).
+
+Measured again on one thread (1e6 samples, kernel history, load ~3.7): 128 ms
+in all; 63 ms without the lookup; 41 ms without the basis and sums; 65 ms
+with the basis evaluated but only 27 sums kept, i.e. the 243 loop-carried
+sums, spilled to the stack (the loop body is ~11000 instructions, ~4900 of
+them stack moves), cost about half; 81 ms with float32 segment sums instead
+of float64 ones (each float64 sum is two registers, a conversion and twice
+the spill traffic). Hence float32 segment sums. Reordering the body
+coefficient-major (each sum touched once per iteration), Dr.Jit local
+memory for the sums, and 8 or 16 samples per iteration were all slower.
+The kernel is split into work units of :data:`BLOCK_LANES` lanes
+(:func:`_llvm_blocks`) and the uniform draw over threads
+(:func:`_fill_uniform`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
+import threading
 import warnings
 import weakref
 
@@ -54,8 +71,10 @@ SAMPLERS = ("uniform", "stratified", "sobol", "importance")
 NESTED_SAMPLERS = ("uniform", "sobol", "importance")
 SEGMENT = 256  # samples per kernel lane (one partial sum each)
 UNROLL = 4  # samples per loop iteration in the kernel
+BLOCK_LANES = 64  # lanes (segments) per parallel work unit of the LLVM kernel (a power of two >= 64)
 FROZEN_LIMIT = 256  # recorded kernel configurations kept (kind x degree x map size)
 UNIFORM_MIX = 0.1
+PARALLEL_RNG_MIN = 1 << 16  # doubles per thread below which the uniform draw stays on one thread
 
 
 def _sphere_from_unit_square(u1, u2):
@@ -153,7 +172,7 @@ def _unit_square(sampler: str, n: int, rng):
     """
     if sampler == "uniform":
         out = _aligned_empty((n, 2), np.float64)
-        rng.random(out=out)  # the same stream as rng.random((n, 2)), straight into aligned memory
+        _fill_uniform(rng, out)  # the same stream as rng.random((n, 2)), straight into aligned memory
         return out
     if sampler == "stratified":
         m = int(math.isqrt(n))
@@ -170,6 +189,39 @@ def _unit_square(sampler: str, n: int, rng):
             warnings.simplefilter("ignore", UserWarning)  # balance properties need N = 2^k
             return engine.random(n)
     raise ValueError(f"sampler {sampler!r} does not map the unit square uniformly")
+
+
+def _fill_uniform(rng, out: np.ndarray) -> None:
+    """``rng.random(out=out)`` (C-contiguous float64), the stream split over Dr.Jit's thread count.
+
+    Each double takes one 64-bit PCG64 output, so the part starting at
+    element ``k`` is drawn by a copy of the generator advanced by ``k``
+    (``PCG64.advance``): the same numbers as one sequential fill, whatever
+    the thread count. numpy releases the GIL while filling. ``rng`` ends
+    where the sequential fill would leave it.
+    """
+    import drjit as dr
+
+    flat = out.reshape(-1)
+    threads = max(1, min(dr.thread_count(), flat.size // PARALLEL_RNG_MIN))
+    if threads == 1 or not isinstance(rng.bit_generator, np.random.PCG64):
+        rng.random(out=flat)
+        return
+    bounds = [flat.size * t // threads for t in range(threads + 1)]
+    generators = [rng]
+    for t in range(1, threads):
+        part = np.random.PCG64()
+        part.state = rng.bit_generator.state
+        part.advance(bounds[t])
+        generators.append(np.random.Generator(part))
+    workers = [threading.Thread(target=generators[t].random, kwargs={"out": flat[bounds[t]:bounds[t + 1]]})
+               for t in range(1, threads)]
+    for w in workers:
+        w.start()
+    rng.random(out=flat[:bounds[1]])
+    for w in workers:
+        w.join()
+    rng.bit_generator.advance(flat.size - bounds[1])
 
 
 def _aligned_empty(shape, dtype, alignment: int = 64) -> np.ndarray:
@@ -278,7 +330,7 @@ def _sphere_dr(m, u1, u2):
 
 def _segment_kernel(kind: str, degree: int, height: int, width: int, unroll: int,
                     samples: tuple, k0, end, zero, data, rotation) -> list:
-    """Per-segment float64 sums (K * 3 Float64 of width S) of L Y / p; pure Dr.Jit.
+    """Per-segment float32 sums (K * 3 Float of width S) of L Y / p; pure Dr.Jit.
 
     ``kind`` is ``"sphere"`` (``samples`` = one Float64 of interleaved
     unit-square pairs u1, u2, mapped uniformly, p = 1/(4 pi)) or ``"directions"`` (``samples`` = x, y, z, 1/p
@@ -315,8 +367,8 @@ def _segment_kernel(kind: str, degree: int, height: int, width: int, unroll: int
 
     def body(index, acc):
         # ``unroll`` samples per iteration: their products are summed in float32
-        # registers, then added once to the float64 accumulators, which divides
-        # the (dominant) accumulator traffic by ``unroll``.
+        # registers, then added once to the float32 segment accumulators (the
+        # per-lane sums are float64 from the segment level up: numpy adds them).
         part = [None] * n_values
         one = m.Float(1.0)
         for g in range(unroll):
@@ -329,7 +381,7 @@ def _segment_kernel(kind: str, degree: int, height: int, width: int, unroll: int
                 for ch in range(3):
                     j = i * 3 + ch
                     part[j] = y * w[ch] if g == 0 else dr.fma(y, w[ch], part[j])
-        return index + unroll, [a + m.Float64(p) for a, p in zip(acc, part)]
+        return index + unroll, [a + p for a, p in zip(acc, part)]
 
     _, acc = dr.while_loop((k0, [zero] * n_values), cond, body)
     return acc
@@ -348,20 +400,19 @@ def _frozen_segment_kernel():
     return dr.freeze(_segment_kernel, limit=FROZEN_LIMIT, warn_after=FROZEN_LIMIT)
 
 
-def _segment_sums(env, degree, boundaries, n, *, unit_square=None, directions=None, pdf=None):
-    """float64 sums of L Y / p over consecutive sample segments: (K * 3, S), row i * 3 + channel.
+def _segment_sums(env, degree, starts, ends, *, unit_square=None, directions=None, pdf=None):
+    """Sums of L Y / p over consecutive sample segments (float32 in the kernel), as float64 (K * 3, S), row i * 3 + channel.
 
-    Segment s holds samples ``boundaries[s] .. boundaries[s+1]`` (the last
-    ends at ``n``). Samples come either as unit-square points (n, 2) float64,
+    Segment s holds samples ``starts[s] .. ends[s]`` (segments may overlap). Samples come either as unit-square points (n, 2) float64,
     mapped uniformly to the sphere in the kernel (p = 1/(4 pi)), or as world
     ``directions`` (n, 3) with their ``pdf`` (n,).
     """
     import drjit as dr
 
     m = backend.array_types()
-    starts = np.asarray(boundaries, dtype=np.uint32)
+    starts = np.asarray(starts, dtype=np.uint32)
     k0 = m.UInt32(_aligned(starts, np.uint32))
-    end = m.UInt32(_aligned(np.append(starts[1:], np.uint32(n)), np.uint32))
+    end = m.UInt32(_aligned(np.asarray(ends, dtype=np.uint32), np.uint32))
     if unit_square is not None:
         u = np.asarray(unit_square, dtype=np.float64)
         kind = "sphere"
@@ -372,11 +423,61 @@ def _segment_sums(env, degree, boundaries, n, *, unit_square=None, directions=No
         inv_pdf = (1.0 / np.asarray(pdf, dtype=np.float64)).astype(np.float32)
         samples = tuple(m.Float(_aligned(c, np.float32)) for c in (d[:, 0], d[:, 1], d[:, 2], inv_pdf))
     data, rotation = _environment_arrays(m, env)
-    zero = dr.opaque(m.Float64, 0.0, len(starts))  # opaque: a literal's width would be recorded
-    acc = _frozen_segment_kernel()(kind, degree, env.height, env.width, UNROLL,
-                                   samples, k0, end, zero, data, rotation)
-    dr.eval(acc)  # one kernel for all sums (a frozen function's outputs already are)
+    zero = dr.opaque(m.Float, 0.0, len(starts))  # opaque: a literal's width would be recorded
+    with _llvm_blocks(BLOCK_LANES):
+        acc = _frozen_segment_kernel()(kind, degree, env.height, env.width, UNROLL,
+                                       samples, k0, end, zero, data, rotation)
+        dr.eval(acc)  # one kernel for all sums (a frozen function's outputs already are)
     return _pack_rows(m, acc)
+
+
+@functools.lru_cache(maxsize=None)
+def _llvm_block_size_functions():
+    """drjit-core's ``jit_llvm_block_size`` / ``jit_llvm_set_block_size`` (public C++ API, jit.h), or None.
+
+    Dr.Jit's Python layer does not expose them; they are looked up by their
+    (Itanium-mangled) names in the library Dr.Jit itself loads. None where
+    they are missing (another Dr.Jit build): the kernel then runs with
+    Dr.Jit's default work split, same results.
+    """
+    import ctypes
+    import os
+
+    import drjit as dr
+
+    try:
+        lib = ctypes.CDLL(os.path.join(os.path.dirname(dr.__file__), "libdrjit-core.so"))
+        get, put = lib._Z19jit_llvm_block_sizev, lib._Z23jit_llvm_set_block_sizej
+    except (OSError, AttributeError):
+        return None
+    get.restype, get.argtypes = ctypes.c_uint32, []
+    put.restype, put.argtypes = None, [ctypes.c_uint32]
+    return get, put
+
+
+@contextlib.contextmanager
+def _llvm_blocks(lanes: int):
+    """Launch LLVM kernels in work units of ``lanes`` lanes (a power of two >= 64) inside the block.
+
+    The MC kernel has one lane per segment: 391 lanes at 1e5 samples, 3907 at
+    1e6. Dr.Jit's default (16384 lanes per work unit, fewer than that: one
+    unit per thread) gives each thread one half, so a thread that the OS
+    deschedules (a shared machine) holds up the whole kernel; units of a few
+    SIMD packets are shared out as threads free up. Lanes are independent and
+    each sums its own segment in a fixed order: the results do not depend on
+    the split.
+    """
+    functions = _llvm_block_size_functions() if backend.array_types().__name__.startswith("drjit.llvm") else None
+    if functions is None:
+        yield
+        return
+    get, put = functions
+    before = get()
+    put(lanes)
+    try:
+        yield
+    finally:
+        put(before)
 
 
 def _pack_rows(m, rows) -> np.ndarray:
@@ -391,19 +492,29 @@ def _pack_rows(m, rows) -> np.ndarray:
     return out
 
 
-def _sums_for(env, degree, sampler, n, seed, boundaries):
+def _sums_for(env, degree, sampler, n, seed, starts, ends):
     rng = np.random.default_rng(np.random.PCG64(seed))
     if sampler == "importance":
         d, p = _importance(n, rng, env)
-        return _segment_sums(env, degree, boundaries, n, directions=d, pdf=p)
-    return _segment_sums(env, degree, boundaries, n, unit_square=_unit_square(sampler, n, rng))
+        return _segment_sums(env, degree, starts, ends, directions=d, pdf=p)
+    return _segment_sums(env, degree, starts, ends, unit_square=_unit_square(sampler, n, rng))
+
+
+def _grid_segments(n: int):
+    """Starts and ends of the :data:`SEGMENT`-sample segments of a run of ``n`` samples (the last may be short)."""
+    starts = np.arange(0, n, SEGMENT)
+    return starts, np.minimum(starts + SEGMENT, n)
 
 
 def project_mc(env: Environment, degree: int, sampler: str, n_samples, seed: int) -> dict[int, np.ndarray]:
     """MC coefficients {N: ((L+1)^2, 3)} for every N in ``n_samples``.
 
     Nested samplers share one pass over max(N); ``stratified`` runs each N
-    separately (a prefix of a jittered grid is not stratified).
+    separately (a prefix of a jittered grid is not stratified). A run of N
+    sums the segments of :func:`_grid_segments` (float32 within a segment,
+    float64 over segments); a shared pass gives each smaller N that is not a
+    multiple of :data:`SEGMENT` one extra lane for its short last segment, so
+    every N gets the same float32 segment sums as a run of N alone.
     """
     counts = sorted({int(n) for n in np.atleast_1d(n_samples)})
     if sampler not in SAMPLERS:
@@ -412,18 +523,22 @@ def project_mc(env: Environment, degree: int, sampler: str, n_samples, seed: int
     if sampler not in NESTED_SAMPLERS:
         out = {}
         for n in counts:
-            sums = _sums_for(env, degree, sampler, n, seed, np.arange(0, n, SEGMENT))
+            sums = _sums_for(env, degree, sampler, n, seed, *_grid_segments(n))
             out[n] = sums.sum(axis=1).reshape(shape) / n
         return out
     n_max = counts[-1]
-    boundaries = np.unique(np.concatenate([np.arange(0, n_max, SEGMENT), counts[:-1]]))
-    sums = _sums_for(env, degree, sampler, n_max, seed, boundaries)
-    ends = np.append(boundaries[1:], n_max)
-    # running total over segments, in segment order, read off at each count
+    starts, ends = _grid_segments(n_max)
+    short = [n for n in counts[:-1] if n % SEGMENT]  # their last segments: extra lanes after the grid
+    grid = len(starts)
+    starts = np.concatenate([starts, [n - n % SEGMENT for n in short]]).astype(np.int64)
+    ends = np.concatenate([ends, short]).astype(np.int64)
+    sums = _sums_for(env, degree, sampler, n_max, seed, starts, ends)
+    # running total over whole grid segments, in segment order, read off at each count
     out, total, done = {}, np.zeros(sums.shape[0]), 0
     for n in counts:
-        last = int(np.searchsorted(ends, n)) + 1
-        total = total + sums[:, done:last].sum(axis=1)
-        done = last
-        out[n] = total.reshape(shape) / n
+        whole = grid if n == n_max else n // SEGMENT
+        total = total + sums[:, done:whole].sum(axis=1)
+        done = whole
+        value = total + sums[:, grid + short.index(n)] if n in short else total
+        out[n] = value.reshape(shape) / n
     return out
