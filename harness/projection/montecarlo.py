@@ -74,7 +74,7 @@ UNROLL = 4  # samples per loop iteration in the kernel
 BLOCK_LANES = 64  # lanes (segments) per parallel work unit of the LLVM kernel (a power of two >= 64)
 FROZEN_LIMIT = 256  # recorded kernel configurations kept (kind x degree x map size)
 UNIFORM_MIX = 0.1
-PARALLEL_RNG_MIN = 1 << 16  # doubles per thread below which the uniform draw stays on one thread
+PARALLEL_RNG_MIN = 1 << 19  # doubles per thread below which the uniform draw stays on one thread (a thread start waits for a time slice on a loaded machine: 13 ms at 1e5 samples, load 5)
 
 
 def _sphere_from_unit_square(u1, u2):
