@@ -512,9 +512,11 @@ def _world_rotation(matrix_bytes: bytes) -> SHRotation:
 def _column_plan(height: int, degree: int, channels: int) -> tuple:
     """Per class (mpar, p) of (H, L): what :func:`project_latlong_polar` reads, prepared once (read-only).
 
-    ``(parity, start, width, table, stack, take, cos_index, sin_take, sin_index)``: the class's
+    ``(parity, start, width, table, stack, cos_src, cos_dst, sin_src, sin_dst)``: the class's
     columns ``start:start + width`` of the folded :func:`_row_spectrum` (its m, in order), its
-    moment table (contiguous, rows ks) and the batched Legendre Fourier stack of :func:`_fourier_batched`.
+    moment table (contiguous, rows ks), the batched Legendre Fourier stack of :func:`_fourier_batched`
+    and flat indices from the stack's product (m * rows, (C, part)) into the flat ((L+1)^2, C)
+    result (a row-wise fancy index moves only C values per row: 10x slower at L = 256).
     """
     t_cos, t_sin = _column_weights_by_m(height, degree).tables
     n0, _ = _class_offsets(degree)
@@ -526,7 +528,12 @@ def _column_plan(height: int, degree: int, channels: int) -> tuple:
         table = np.ascontiguousarray((t_cos if mpar else t_sin)[ks])  # (n_k, J)
         table.setflags(write=False)
         start = mpar * 2 * channels * n0
-        plan.append((parity, start, 2 * channels * len(ms), table, stack, take, cos_index, sin_take, sin_index))
+        c = np.arange(channels)[None, :]
+        flat = [(take[:, None] * 2 * channels + 2 * c).ravel(), (cos_index[:, None] * channels + c).ravel(),
+                (sin_take[:, None] * 2 * channels + 2 * c + 1).ravel(), (sin_index[:, None] * channels + c).ravel()]
+        for index in flat:
+            index.setflags(write=False)
+        plan.append((parity, start, 2 * channels * len(ms), table, stack, *flat))
     return tuple(plan)
 
 
@@ -553,14 +560,15 @@ def project_latlong_polar(bitmap: np.ndarray, degree: int) -> np.ndarray:
     folded = (np.add(spectrum[:J], mirrored), np.subtract(spectrum[:J], mirrored))  # s_j +- s_{H-1-j}
     del spectrum, mirrored
     polar = np.zeros((n_coefficients(degree), channels))
+    flat_polar = polar.reshape(-1)
     with _blas_threads(2.0 * (degree + 2) * J * 2 * n * channels):
-        for parity, start, width, table, stack, take, cos_index, sin_take, sin_index in plan:
+        for parity, start, width, table, stack, cos_src, cos_dst, sin_src, sin_dst in plan:
             moments = table @ folded[parity][:, start:start + width]  # (n_k, len(ms) * 2 C): (m, C, part)
             count = stack.shape[0]
             moments = moments.reshape(len(table), count, 2 * channels).transpose(1, 0, 2)  # (m, k, 2C)
-            part = np.matmul(stack, moments).reshape(-1, 2 * channels)  # (m * rows, (C, part))
-            polar[cos_index] = part[take, 0::2]
-            polar[sin_index] = -part[sin_take, 1::2]  # the layout holds minus the sin integral
+            part = np.matmul(stack, moments).reshape(-1)  # (m * rows, (C, part)), flat
+            flat_polar[cos_dst] = part[cos_src]
+            flat_polar[sin_dst] = -part[sin_src]  # the layout holds minus the sin integral
     return polar
 
 

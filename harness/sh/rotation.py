@@ -280,24 +280,45 @@ def _flat_lm(degree: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @functools.lru_cache(maxsize=8)
-def _odd_band_signs(degree: int) -> np.ndarray:
+def _odd_band_signs(degree: int, channels: int = 1) -> np.ndarray:
+    """(K, channels): -1 on the odd bands, +1 elsewhere (full shape: a (K, 1) broadcast runs numpy's
+    inner loop over only ``channels`` values per row, 10x slower at K = 66049, C = 3)."""
     l = np.repeat(np.arange(degree + 1), 2 * np.arange(degree + 1) + 1)
-    signs = np.where(l % 2 == 1, -1.0, 1.0)[:, None]
+    signs = np.repeat(np.where(l % 2 == 1, -1.0, 1.0)[:, None], channels, axis=1)
     signs.setflags(write=False)
     return signs
 
 
 @functools.lru_cache(maxsize=64)
-def _z_factors(degree: int, angle: float) -> tuple[np.ndarray, np.ndarray]:
+def _z_factors(degree: int, angle: float, channels: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """cos(|m| a) and sgn(m) sin(|m| a) per flat entry of a ((L+1)^2, channels) array, flattened."""
     m, _ = _flat_lm(degree)
     k = np.abs(m) * angle
-    return np.cos(k)[:, None], (np.sign(m) * np.sin(k))[:, None]
+    cos, sin = np.repeat(np.cos(k), channels), np.repeat(np.sign(m) * np.sin(k), channels)
+    for array in (cos, sin):
+        array.setflags(write=False)
+    return cos, sin
+
+
+@functools.lru_cache(maxsize=8)
+def _flat_mirror(degree: int, channels: int) -> np.ndarray:
+    """Flat index of entry ((l, -m), c) for each flat entry ((l, m), c) of a ((L+1)^2, channels) array."""
+    mirror = _flat_lm(degree)[1]
+    index = (mirror[:, None] * channels + np.arange(channels)[None, :]).ravel()
+    index.setflags(write=False)
+    return index
 
 
 def _z_all(x: np.ndarray, degree: int, angle: float) -> np.ndarray:
-    """Z(angle) on every band of x ((L+1)^2, C): ``cos(|m| a) x_m - sgn(m) sin(|m| a) x_-m``."""
-    cos, sin = _z_factors(degree, angle)
-    return cos * x - sin * x[_flat_lm(degree)[1]]
+    """Z(angle) on every band of x ((L+1)^2, C): ``cos(|m| a) x_m - sgn(m) sin(|m| a) x_-m``.
+
+    On the flattened array (elementwise the same operations as a (K, 1) broadcast, which
+    numpy runs with an inner loop of only C values: 17 ms against ~1 ms at L = 256, C = 3).
+    """
+    channels = x.shape[1]
+    cos, sin = _z_factors(degree, angle, channels)
+    flat = np.ascontiguousarray(x).reshape(-1)
+    return (cos * flat - sin * flat[_flat_mirror(degree, channels)]).reshape(x.shape)
 
 
 @dataclass(frozen=True)
@@ -350,7 +371,7 @@ class SHRotation:
                         ys[rows] = j @ xs[cols]
             y = _z_all(y, degree, alpha)
             if self.reflection:
-                y *= _odd_band_signs(degree)
+                y *= _odd_band_signs(degree, y.shape[1])
             return y.reshape(c.shape)
         x = _z_all(c.reshape(c.shape[0], -1), degree, gamma - 0.5 * math.pi)
         y = np.empty_like(x)
@@ -366,7 +387,7 @@ class SHRotation:
                     xs[rows] = j @ ys[cols]
         x = _z_all(x, degree, alpha + 0.5 * math.pi)
         if self.reflection:
-            x *= _odd_band_signs(degree)
+            x *= _odd_band_signs(degree, x.shape[1])
         return x.reshape(c.shape)
 
     def blocks(self, degree: int) -> list[np.ndarray]:
