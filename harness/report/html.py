@@ -12,6 +12,7 @@ from . import plots, seed_section
 from .data import load_report_data
 from .images import colorbar_png
 from .page import _figure, _img, _load_png, _mosaic_png, _table
+from .parallel import FigurePool, Shared, worker_count
 from .summary import markdown, reference_table, summary_table, transport_table
 
 STYLE = """
@@ -158,6 +159,33 @@ def build_html(folder, data=None) -> str:
     scenes, envmaps = config["scenes"], config["envmaps"]
     all_scenes = scenes + [s for s in config.get("prt_scenes", []) if s not in scenes]
     images = folder / "images"
+    scene_figures = [(scene, kind) for scene in all_scenes for kind in SCENE_FIGURES]
+    shared = {"data": data, "rows": rows, "groups": groups}
+    with FigurePool(shared, worker_count(data.n_points, len(scene_figures))) as pool:
+        for scene, kind in scene_figures:  # the page's largest plots: drawn by workers while the rest is built
+            function, args = SCENE_FIGURES[kind]
+            pool.submit((scene, kind), function, *map(Shared, args), scene,
+                        **({"metric": "coeff_rel_error"} if kind == "coefficients" else {}))
+        degrees, samplers = config.get("image_degrees") or [], config.get("samplers") or []
+        if degrees and samplers:  # the samples x degrees mosaics: 2 per (scene, envmap)
+            window = (config.get("mc_windows") or ["none"])[0]
+            for scene in scenes:
+                for env in envmaps:
+                    for error in (False, True):
+                        pool.submit(("samples-grid", scene, env, error), "html:_grid_samples_degrees", images, scene,
+                                    env, samplers[0], window, config["samples"], degrees, error)
+        return _page(folder, data, doc, config, scenes, envmaps, all_scenes, images, pool)
+
+
+# The plots of each scene's section: kind -> (function of harness.report.plots, its arguments before the scene)
+SCENE_FIGURES = {"degree": ("plots:error_vs_degree", ("rows", "groups")),
+                 "samples": ("plots:error_vs_samples", ("data",)),
+                 "coefficients": ("plots:error_vs_samples", ("data",)), "windows": ("plots:window_tradeoff", ("rows",))}
+
+
+def _page(folder, data, doc, config, scenes, envmaps, all_scenes, images, pool) -> str:
+    rows = data.rows
+    prov, groups = doc["provenance"], doc.get("groups", {})
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>shbench: {html.escape(config['name'])}</title>"
              f"<style>{STYLE}{seed_section.STYLE}</style></head><body>",
              f"<h1>shbench sweep <code>{html.escape(config['name'])}</code></h1>",
@@ -192,15 +220,15 @@ def build_html(folder, data=None) -> str:
     parts.append(representations_section(rows, config, images))
     for scene in all_scenes:
         parts.append(f"<h2>{html.escape(scene)}</h2>")
-        parts.append(_figure(plots.error_vs_degree(rows, groups, scene),
+        parts.append(_figure(pool.result((scene, "degree")),
                              f"{scene}: quadrature error vs SH degree per envmap, with the GT noise floor and the "
                              "Ramamoorthi–Hanrahan clamped-cosine truncation bound (directional light, relative RMS)."))
-        parts.append(_figure(plots.error_vs_samples(data, scene),
+        parts.append(_figure(pool.result((scene, "samples")),
                              f"{scene}: MC error vs sample count N, per sampler and degree; the dashed line has "
                              "slope N^-1/2, dotted lines are the quadrature errors (N → ∞)."))
-        parts.append(_figure(plots.error_vs_samples(data, scene, "coeff_rel_error"),
+        parts.append(_figure(pool.result((scene, "coefficients")),
                              f"{scene}: relative error of the MC coefficients against the exact quadrature (no GT involved)."))
-        parts.append(_figure(plots.window_tradeoff(rows, scene),
+        parts.append(_figure(pool.result((scene, "windows")),
                              f"{scene}: windows – error (top) against the minimum irradiance over the sphere (bottom)."))
     degrees = config.get("image_degrees") or []
     if degrees:
@@ -214,12 +242,10 @@ def build_html(folder, data=None) -> str:
         samplers = config.get("samplers") or []
         if samplers:
             counts = config["samples"]
-            window = (config.get("mc_windows") or ["none"])[0]
             parts.append(f"<h3>Samples × degrees ({html.escape(samplers[0])}, seed {config['seeds'][0]})</h3>")
             for scene in scenes:
                 for env in envmaps:
-                    sh = _grid_samples_degrees(images, scene, env, samplers[0], window, counts, degrees, False)
-                    err = _grid_samples_degrees(images, scene, env, samplers[0], window, counts, degrees, True)
+                    sh, err = (pool.result(("samples-grid", scene, env, error)) for error in (False, True))
                     if sh is None:
                         continue
                     cap = (f"rows: quadrature, then N = {', '.join(map(str, counts))}; columns: degree "

@@ -125,7 +125,6 @@ def _add_bands(ax, bands, colors) -> None:
     from matplotlib.collections import PolyCollection
 
     ax.add_collection(PolyCollection(bands, facecolors=colors, edgecolors="none", alpha=0.2), autolim=True)
-    ax.autoscale_view()
 
 
 def _add_levels(ax, levels) -> None:
@@ -136,7 +135,6 @@ def _add_levels(ax, levels) -> None:
     ax.update_datalim([(x, y) for y, _, x in levels])
     ax.hlines([y for y, _, _ in levels], 0, 1, transform=ax.get_yaxis_transform(), colors=[c for _, c, _ in levels],
               linestyles=":", linewidths=0.8)
-    ax.autoscale_view()
 
 
 def mc_series(data, scene: str, metric: str = "rel_rmse_debiased") -> tuple[dict, dict]:
@@ -181,8 +179,12 @@ def error_vs_samples(rows, scene: str, metric: str = "rel_rmse_debiased") -> byt
     degrees = _shown_degrees(sorted({r["degree"] for r in mc}))
     quad = {(r["envmap"], r["degree"]): r[metric] for r in rows
             if r["method"] == "quadrature" and r["scene"] == scene and r["window"] == "none" and _unshadowed(r)}
+    # one x range for every panel, set once: sharex=True re-limits all panels at each panel's autoscale
+    ns_all = [n for by_n in series.values() for n in by_n]
+    lo, hi = math.log10(min(ns_all)), math.log10(max(ns_all))
+    pad = 0.05 * (hi - lo) if hi > lo else 0.5
     fig, axes = plt.subplots(len(envmaps), len(samplers), figsize=(3.1 * len(samplers), 2.5 * len(envmaps)),
-                             squeeze=False, sharex=True)
+                             squeeze=False)
     colors = plt.cm.viridis(np.linspace(0, 0.9, len(degrees)))
     for i, env in enumerate(envmaps):
         for j, sampler in enumerate(samplers):
@@ -211,6 +213,7 @@ def error_vs_samples(rows, scene: str, metric: str = "rel_rmse_debiased") -> byt
             _add_levels(ax, levels)
             ax.set_xscale("log")
             ax.set_yscale("log")
+            ax.set_xlim(10 ** (lo - pad), 10 ** (hi + pad))
             ax.grid(True, alpha=0.25)
             if i == 0:
                 ax.set_title(sampler, fontsize=9)
@@ -218,7 +221,7 @@ def error_vs_samples(rows, scene: str, metric: str = "rel_rmse_debiased") -> byt
                 ax.set_ylabel(f"{env}\n{metric}", fontsize=8)
             if i == len(envmaps) - 1:
                 ax.set_xlabel("MC samples N", fontsize=8)
-            ax.tick_params(labelsize=7)
+            ax.tick_params(labelsize=7, labelbottom=i == len(envmaps) - 1)
     axes[0, 0].legend(fontsize=6, loc="upper right")
     fig.suptitle(f"{scene}: error vs sample count (median and min-max over seeds; dotted: quadrature)", fontsize=10)
     return _png(fig)
