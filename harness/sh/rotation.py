@@ -48,7 +48,8 @@ are homogeneous polynomials, ``Y_l(-x) = (-1)^l Y_l(x)``, so
 ``A^l(Q) = (-1)^l A^l(-Q)`` exactly.
 
 Cost: applying a rotation to coefficients ((L+1)^2, C) is two products
-with J per band, each on the quarter of its entries that are not zero
+with J per band (one when the Euler beta is exactly 90 deg, as for the
+quadrature's map-frame change with the identity ``to_world``), each on the quarter of its entries that are not zero
 (:func:`_compact`: four dense (l/2)^2 parts), O(L^3 C) (:func:`rotate_coefficients`, and the
 quadrature's fixed frame change); forming the blocks (:func:`band_matrices`)
 one (2l+1)^3 product per band, O(L^4). Building ``J`` up to degree L is
@@ -326,7 +327,7 @@ class SHRotation:
     """The SH rotation of one orthogonal 3x3 matrix, in factored form.
 
     ``Y_l(Q x) = A^l Y_l(x)``, ``A^l = (+-1) Z_l(alpha + 90) J_l Z_l(beta) J_l^T Z_l(gamma - 90)``.
-    :meth:`apply` costs two (2l+1)^2 products per band; :meth:`blocks` forms
+    :meth:`apply` costs two (2l+1)^2 products per band (one when beta is 90 deg); :meth:`blocks` forms
     the matrices.
     """
 
