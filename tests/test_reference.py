@@ -206,3 +206,30 @@ def test_stated_accuracy_bounds_the_true_error_of_a_sphere_image(variant, envmap
     pixels = (gbuffer.albedo.astype(np.float64) * fine.reshape(ref.irradiance.shape)).mean(axis=1) / math.pi
     true = _rel_rmse(ref.pixels, pixels)
     assert 0 < true <= ref.accuracy_rel_rmse, (true, ref.accuracy_rel_rmse, ref.method)
+
+
+def test_bright_rows_get_more_theta_cells_and_the_stated_accuracy_holds_at_random_normals():
+    """band_subdivisions refines only the bands of a sun's rows; the refined rule is more accurate
+    than the uniform one at the same nodes (both against 12 points on the refined cells), and the
+    stated accuracy (4x the 2 vs 4 difference on the check subset) bounds its true error."""
+    from harness.render.reference import band_subdivisions
+
+    env = load_environment("city")  # 1024 x 512, a small sun (peak ~3.4e4)
+    sub = band_subdivisions(env.bitmap)
+    assert sub.shape == (env.height - 1,) and sub.min() == 1 and sub.max() > 1
+    assert (sub > 1).sum() < 0.05 * sub.size  # a few bands only
+    n = _normals(4096, seed=7)
+    fine = exact_irradiance(env, n, nodes=12, subdivisions=sub)
+    uniform = _rel_rmse(exact_irradiance(env, n, nodes=2, subdivisions=1), fine)
+    ref = reference_irradiance(env, n)
+    true = _rel_rmse(ref.irradiance, fine)
+    assert ref.nodes == 2 and true < 0.1 * uniform  # measured 1.6e-6 uniform, 2e-8 refined (16384 normals)
+    assert 0 < true <= ref.accuracy_rel_rmse <= TARGET_ACCURACY, (true, ref.accuracy_rel_rmse)
+
+
+def test_per_band_cells_equal_to_a_uniform_count_give_the_uniform_rule():
+    env = synthetic.sun_disc(height=32)
+    n = _normals(300, seed=8)
+    a = exact_irradiance(env, n, subdivisions=3)
+    b = exact_irradiance(env, n, subdivisions=np.full(env.height - 1, 3))
+    assert np.allclose(a, b, rtol=1e-13, atol=1e-13 * np.abs(a).max())
