@@ -54,34 +54,48 @@ latitudes (H + 1 segments per normal instead of H - 1), and on a segment that
 ends at one, theta = ends + w x^2 (or the two-sided 3x^2 - 2x^3) makes the
 integrand analytic in x again; then ``nodes`` Gauss-Legendre points per
 segment. What is left is the C^2 (third-derivative) kink where an arc end
-crosses a phi knot, so the theta rule converges algebraically but fast:
-measured on ``city`` 1024 x 512 at 16384 random normals, relative RMS error
-against 8 points: 1.6e-6 with 2 points, 1.7e-7 with 3, 7.8e-8 with 4, 1.9e-8 with 6.
+crosses a phi knot, so the theta rule converges algebraically but fast. A
+kink's error is ~ (jump of dL/dphi) x cell^4, so it is a sun's few rows that
+dominate (at 2 points on ``city``, 99.9 % of the squared error sat in 1 % of
+random normals, those whose horizon crosses the sun): :func:`band_subdivisions`
+cuts the bands of rows whose second difference along phi exceeds
+:data:`BRIGHT_KINK` times the map's mean radiance into up to :data:`MAX_REFINE`
+equal cells (``ceil((K / (100 S))^(1/4))``). Measured at 16384 random normals
+(the bench's), relative RMS error at 2 points against 12 on the same cells,
+uniform cells -> refined (cells over the sphere): city 1.6e-6 -> 2.2e-8 (511
+-> 528), studio 2.2e-7 (561), forest 4.5e-8 (528), sunset 1.8e-8 (521),
+courtyard 4.6e-8 (511: nothing refined). Uniform cells on city: 1.7e-7 with 3
+points, 7.8e-8 with 4, 1.9e-8 with 6.
 
 Own accuracy. ``reference_irradiance(..., check=True)`` (the default) runs the
 kernel with ``nodes`` points (:data:`DEFAULT_NODES` = 2) on every normal and
-again with ``2 nodes`` points on :data:`CHECK_NORMALS` evenly strided ones,
-and states ``accuracy_rel_rmse = 4 ||E_n - E_2n|| / ||E_2n||`` (pooled RGB)
-over those (:data:`ACCURACY_SAFETY`: a strided subset misses part of the
-heavy-tailed per-normal errors; measured, the bare 2 vs 4 difference
-under-stated the true error by up to 2.6x on the city sphere, the 3 vs 6 one
-by 3.9x at random normals), doubling the nodes while that exceeds
+again with ``2 nodes`` points on :data:`CHECK_NORMALS` (1024) evenly strided
+ones, and states ``accuracy_rel_rmse = 4 ||E_n - E_2n|| / ||E_2n||`` (pooled
+RGB) over those (:data:`ACCURACY_SAFETY`: a strided subset misses part of the
+heavy-tailed per-normal errors; before the refinement the bare 2 vs 4
+difference under-stated the true error by up to 2.6x on the city sphere, the
+3 vs 6 one by 3.9x at random normals), doubling the nodes while that exceeds
 :data:`TARGET_ACCURACY` (2e-6: 1 % of the smallest error the default sweep
-judges). True pixel errors on a 64^2 sphere image (subpixel 2) against 12
-points, 2 / 3 points: city 7.7e-7 / 7.6e-8, studio 1.1e-7 / 2.1e-9, forest
-2.1e-8 / 2.7e-9, sunset 4.9e-9 / 1.2e-10, courtyard 9.1e-9 / 1.5e-10.
+judges). With the refined cells, at the bench's 16384 random normals, stated /
+true at 2 points for subsets of 256 / 512 / 1024 / 2048 / 4096 normals: city
+2.7 / 4.1 / 5.4 / 3.5 / 3.8, studio 3.1 / 5.2 / 5.3 / 4.2 / 3.5, forest 2.4 /
+3.3 / 3.4 / 3.3 / 3.9, sunset 3.2 / 3.1 / 3.9 / 4.2 / 3.5, courtyard 5.0 / 4.1 /
+3.8 / 3.3 / 3.8 (the 1024-normal check costs ~19 % of the 2-point run: 4 points
+on 1/16 of the normals, in smaller packets).
 
 Speed. The distinct normals run in :func:`locality_order`: the lanes of one
 SIMD packet walk the same theta segments (one trip count) and read
-neighbouring knots. Measured in one paired run at 4096 random normals on
-``city`` (load 13-14 on 2 cores): 2 points 3.0 s, 3 points (the former
-default) 4.0 s, the texel brute force 61 s. (Pre-blended per-node line tables,
-one lookup per arc end instead of two, computed the same rule but were not
-faster and cost 50 MB per node: dropped.) Cost: normals x ~0.64 (H + 1)
-segments x nodes x 2 rows x 2 arc ends x (9 float64 + 6 float32 gathers),
-plus 2 x 9 row totals per segment; the tables are 9 float64 + 6 float32 per
-texel (50 MB for a 1024 x 512 map, memoised for the last two maps). Normals
-go through in chunks of :data:`NORMAL_CHUNK`.
+neighbouring knots. (Pre-blended per-node line tables, one lookup per arc
+end instead of two, computed the same rule but were not faster and cost 50 MB
+per node: dropped. Blending the two rows' table entries before the partial
+piece, a knot-major table layout, and cheaper acos / sincos were tried too:
+none was faster, and neither was a table small enough for L1 -- the kernel is
+bound by its instruction stream, not memory.) Cost: normals x ~0.64 (H + 1)
+segments x nodes x 2 rows x 2 arc ends x one 16-float64 packet load (9
+anchored prefixes, the bitmap's two float32 samples widened exactly, a pad),
+plus 2 x 9 row totals per segment; the table is 128 bytes per texel (64 MB
+for a 1024 x 512 map, memoised for the last two maps). Normals go through in
+chunks of :data:`NORMAL_CHUNK`.
 """
 
 from __future__ import annotations
