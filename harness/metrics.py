@@ -264,25 +264,32 @@ def error_statistics_batch(y, x, var=None) -> dict:
     ``y`` (M,) or (M, C) reference, ``x`` (M, P) or (M, C, P) estimates (P of
     them, last axis), ``var`` like ``y`` or None. Returns a dict of
     :class:`ErrorStatistics` field names to arrays (P,).
+
+    Computed point-major: the estimates are copied once to (P, M, C), so every
+    pass runs over one contiguous (M * C) block per point (a sweep's P is ~30,
+    and point-last loops ran numpy's inner loop over only P values). Every sum
+    is numpy's own reduction or einsum's loop, never BLAS: their order does not
+    depend on the thread count.
     """
     y = np.asarray(y, dtype=np.float64)
-    x = np.asarray(x, dtype=np.float64)
+    x = np.asarray(x)
     if y.ndim == 1:
         y, x = y[:, None], x[:, None, :]
         var = None if var is None else np.asarray(var, dtype=np.float64)[:, None]
-    diff = x - y[..., None]
+    n_pix, n_ch = y.shape
+    diff = np.array(np.moveaxis(x, -1, 0), dtype=np.float64, order="C")  # (P, M, C), a copy: modified below
+    diff -= y
     sq = diff * diff
-    n_mc = y.shape[0] * y.shape[1]
-    sq_pixel = sq.mean(axis=1)  # (M, P)
-    mse = sq_pixel.mean(axis=0)
+    n_mc = n_pix * n_ch
+    sq_pixel = _channel_mean(sq)  # (P, M)
+    mse = sq_pixel.mean(axis=1)
     mean_y2 = float((y * y).mean())
     rms_y = math.sqrt(mean_y2)
     peak = float(y.max())
     eps = REL_MSE_EPSILON * mean_y2
     nan = np.full(mse.shape, np.nan)
-    # einsum's own loop, not BLAS: OpenBLAS splits this long (M*3)-term product across its threads, so its
-    # bits depended on the thread count (a Dask worker runs 1 BLAS thread, the in-process sweep 2)
-    rel_mse = (np.einsum("mc,mcp->p", 1.0 / (y * y + eps), sq) / n_mc) if mean_y2 > 0 else nan
+    rel_mse = (np.einsum("pk,k->p", sq.reshape(len(mse), -1), (1.0 / (y * y + eps)).ravel()) / n_mc
+               if mean_y2 > 0 else nan)
     rel = (lambda v: v / rms_y) if rms_y > 0 else (lambda v: np.full(np.shape(v), np.nan))
     out = {}
     if var is None:
@@ -292,10 +299,10 @@ def error_statistics_batch(y, x, var=None) -> dict:
         out["resolved"] = np.ones(mse.shape, bool)
     else:
         var = np.asarray(var, dtype=np.float64)
-        per_pixel = sq_pixel - var.mean(axis=1)[:, None]  # (M, P): channel mean of (x - y)^2 - s^2
-        n = per_pixel.shape[0]
-        debiased = per_pixel.mean(axis=0)
-        stderr = per_pixel.std(axis=0, ddof=1) / math.sqrt(n) if n > 1 else nan
+        per_pixel = sq_pixel
+        per_pixel -= var.mean(axis=1)  # (P, M): channel mean of (x - y)^2 - s^2
+        debiased = per_pixel.mean(axis=1)
+        stderr = per_pixel.std(axis=1, ddof=1) / math.sqrt(n_pix) if n_pix > 1 else nan
         with np.errstate(divide="ignore", invalid="ignore"):
             out["debiased_z"] = np.where(stderr > 0, debiased / np.where(stderr > 0, stderr, 1.0), np.nan)
         noise = float(var.mean())
@@ -314,16 +321,27 @@ def error_statistics_batch(y, x, var=None) -> dict:
             out["rel_sq_debiased"] = out["rel_sq_noise_stderr"] = nan
     with np.errstate(divide="ignore"):
         psnr = np.where((mse > 0) & (peak > 0), 10.0 * np.log10(peak * peak / np.where(mse > 0, mse, 1.0)), np.inf)
-    absolute = np.abs(diff, out=sq)  # sq is no longer needed
+    absolute = np.abs(diff, out=sq).reshape(len(mse), -1)  # sq is no longer needed
     out.update(mse=mse, rmse=np.sqrt(mse), rel_rmse=rel(np.sqrt(mse)), rel_mse=rel_mse,
-               mae=absolute.mean(axis=(0, 1)), max_error=absolute.max(axis=(0, 1)), psnr=psnr)
+               mae=absolute.mean(axis=1), max_error=absolute.max(axis=1), psnr=psnr)
     return out
+
+
+def _channel_mean(a: np.ndarray) -> np.ndarray:
+    """Mean over the last (channel) axis of (P, M, C), as C strided adds (a reduction over 3 values per pixel
+    runs numpy's loop once per pixel)."""
+    total = a[..., 0].copy()
+    for c in range(1, a.shape[-1]):
+        total += a[..., c]
+    if a.shape[-1] > 1:
+        total /= a.shape[-1]
+    return total
 
 
 def _rel_sq_noise_stderr(y, diff, var, q, mean_y2) -> np.ndarray:
     """GT-noise standard error of ``rel_sq = mse_debiased / mean(y^2)`` (see the module notes), (P,).
 
-    ``y`` (M, C), ``diff = x - y`` (M, C, P), ``var`` (M, C) the two-halves
+    ``y`` (M, C), ``diff = x - y`` (P, M, C), ``var`` (M, C) the two-halves
     estimate ``s^2 = d^2`` (``d = (A - B) / 2``), ``q`` (P,).
 
     Per pixel and channel the random part of ``(x - y)^2 - s^2`` (normalised)
@@ -335,13 +353,13 @@ def _rel_sq_noise_stderr(y, diff, var, q, mean_y2) -> np.ndarray:
     exact when they are, an upper bound (at most sqrt(3) high) when not.
     """
     n_pix, n_ch = y.shape
-    sd = np.sqrt(var)
-    acc = np.zeros((n_pix, diff.shape[2]))
-    for c in range(n_ch):  # sum_c |x - y + q y| s, channel by channel (no (M, C, P) temporaries)
-        lin = diff[:, c, :] + y[:, c, None] * q
-        acc += np.abs(lin, out=lin) * sd[:, c, None]
-    acc *= 2.0 / n_ch
-    return np.sqrt(np.einsum("mp,mp->p", acc, acc)) / (n_pix * mean_y2)
+    lin = y * q[:, None, None]  # (P, M, C): |x - y + q y| s, summed over channels below
+    lin += diff
+    np.abs(lin, out=lin)
+    lin *= np.sqrt(var)
+    acc = _channel_mean(lin)
+    acc *= 2.0
+    return np.sqrt(np.einsum("pm,pm->p", acc, acc)) / (n_pix * mean_y2)
 
 
 def error_statistics(y, x, var=None) -> ErrorStatistics:

@@ -236,3 +236,24 @@ def test_rel_sq_noise_stderr_predicts_the_rerender_spread(rng, correlated):
     else:
         assert 1.0 < ratio < 1.8
     assert np.mean(spread) > 2 * np.std(qs)  # the pixel spread overstates it for structured errors
+
+
+@pytest.mark.parametrize("points", [1, 5])
+def test_batch_statistics_leave_their_inputs_alone_and_equal_the_one_point_form(points):
+    """The point-major copy is a copy even when P = 1 (then the (P, M, C) view is already contiguous)."""
+    from harness.metrics import error_statistics_batch
+
+    rng = np.random.default_rng(3)
+    y, var = rng.uniform(0.5, 1.5, (400, 3)), rng.uniform(1e-4, 2e-4, (400, 3))
+    x = y[..., None] * (1 + 0.05 * rng.standard_normal((400, 3, points)))
+    before = x.copy()
+    batch = error_statistics_batch(y, x, var)
+    np.testing.assert_array_equal(x, before)
+    for p in range(points):
+        one = error_statistics(y, x[..., p], var)
+        diff = x[..., p] - y
+        assert one.mse == pytest.approx(float(np.mean(diff ** 2)), rel=1e-12)
+        assert one.max_error == pytest.approx(float(np.abs(diff).max()), rel=1e-12)
+        per_pixel = (diff ** 2).mean(axis=1) - var.mean(axis=1)
+        assert one.mse_debiased_stderr == pytest.approx(float(per_pixel.std(ddof=1) / np.sqrt(400)), rel=1e-12)
+        assert batch["mse_debiased"][p] == pytest.approx(float(per_pixel.mean()), rel=1e-12)
