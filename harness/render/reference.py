@@ -289,7 +289,13 @@ def _kernel_chunk(m, tables, n_local: np.ndarray, height: int, width: int, nodes
     h = two_pi / width
     inv_h = 1.0 / h
     delta = math.pi / (height - 1)
-    nx, ny, nz = (F(np.ascontiguousarray(n_local[:, k])) for k in range(3))
+    # each normal's theta segments are split over ``parts`` lanes (part-major: a SIMD packet holds
+    # neighbouring normals on the same part), so that a chunk is wide enough for Dr.Jit to spread over
+    # its threads (one block of lanes runs on one thread); the parts are summed in numpy, in order
+    count = n_local.shape[0]
+    parts = _lane_parts(count)
+    nx, ny, nz = (F(np.ascontiguousarray(np.tile(n_local[:, k], parts))) for k in range(3))
+    part = m.Int32(np.repeat(np.arange(parts, dtype=np.int32), count))
     A = dr.sqrt(dr.maximum(nx * nx + nz * nz, 0.0))
     safe = A > 1e-300
     cos_phi0 = dr.select(safe, -nz / dr.select(safe, A, F(1.0)), F(1.0))
@@ -400,7 +406,7 @@ def _kernel_chunk(m, tables, n_local: np.ndarray, height: int, width: int, nodes
         below = [dr.gather(F, lit, lb + q * 3 + ch) for q in range(3)]
         above = [dr.gather(F, lit, last + q * 3 + ch) - dr.gather(F, lit, hb + q * 3 + ch) for q in range(3)]
         xi, xc, xs = (dr.select(up, p, q) for p, q in zip(below, above))
-        lit_acc.append(A * (cos_phi0 * xc + sin_phi0 * xs) + ny * xi)
+        lit_acc.append(dr.select(part == 0, A * (cos_phi0 * xc + sin_phi0 * xs) + ny * xi, F(0.0)))
 
     def segment(k):
         """Contribution (3 channels) of merged-list segment k: rows j, j + 1 blended per node."""
@@ -436,18 +442,36 @@ def _kernel_chunk(m, tables, n_local: np.ndarray, height: int, width: int, nodes
                 out[ch] = out[ch] + scale * ((1.0 - t) * g0[ch] + t * g1[ch])
         return out
 
-    k_end = dr.gather(m.Int32, cell_start, m.UInt32(band2 + 1)) + 1
+    k_first = dr.gather(m.Int32, cell_start, m.UInt32(band1))
+    k_total = dr.gather(m.Int32, cell_start, m.UInt32(band2 + 1)) + 2 - k_first  # segments k_first ..
+    k_begin = k_first + (k_total * part) // parts
+    k_stop = k_first + (k_total * (part + 1)) // parts
 
     def cond(k, acc):
-        return k <= k_end
+        return k < k_stop
 
     def body(k, acc):
         contribution = segment(k)
         return k + 1, tuple(a + b for a, b in zip(acc, contribution))
 
-    _, acc = dr.while_loop((dr.gather(m.Int32, cell_start, m.UInt32(band1)), tuple(lit_acc)), cond, body)
+    _, acc = dr.while_loop((k_begin, tuple(lit_acc)), cond, body)
     dr.eval(acc)
-    return np.stack([np.asarray(a, dtype=np.float64) for a in acc], axis=1)
+    out = np.stack([np.asarray(a, dtype=np.float64) for a in acc], axis=1).reshape(parts, count, 3)
+    total = out[0].copy()
+    for q in range(1, parts):  # fixed order: the same bytes on any thread count
+        total += out[q]
+    return total
+
+
+# lanes per kernel launch the normals' theta segments are spread over (at least): Dr.Jit's LLVM
+# back-end ran a launch of up to 2^18 lanes on one thread (measured), so 16384 normals used one core
+LANES = 1 << 20
+MAX_PARTS = 64
+
+
+def _lane_parts(count: int) -> int:
+    """Parts each normal's theta segments are split into, so that ``count x parts >= LANES``."""
+    return int(min(MAX_PARTS, max(1, -(-LANES // max(int(count), 1)))))
 
 
 def lit_band_prefix(totals: np.ndarray) -> np.ndarray:
