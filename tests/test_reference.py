@@ -233,3 +233,26 @@ def test_per_band_cells_equal_to_a_uniform_count_give_the_uniform_rule():
     a = exact_irradiance(env, n, subdivisions=3)
     b = exact_irradiance(env, n, subdivisions=np.full(env.height - 1, 3))
     assert np.allclose(a, b, rtol=1e-13, atol=1e-13 * np.abs(a).max())
+
+
+def test_same_bytes_on_one_and_two_threads_with_the_segments_split_over_lanes():
+    """Each normal's theta segments run on several lanes (reference._lane_parts), summed in fixed order."""
+    import drjit as dr
+
+    from harness.render import reference
+
+    env = synthetic.sun_disc(height=64)
+    n = _normals(2000, seed=9)
+    assert reference._lane_parts(len(n)) > 1
+    before = dr.thread_count()
+    try:
+        out = []
+        for threads in (1, 2):
+            dr.set_thread_count(threads)
+            reference._IRRADIANCE.clear()
+            out.append(exact_irradiance(env, n))
+    finally:
+        dr.set_thread_count(before)
+    assert np.array_equal(out[0], out[1])
+    whole = exact_irradiance(env, n[:1])  # 1 normal: 64 parts; the same value as in the batch
+    assert np.allclose(whole, out[0][:1], rtol=1e-13)
