@@ -652,16 +652,17 @@ def _converged(env, normals: np.ndarray, pick: np.ndarray, nodes: int, check: bo
     ``measure(coarse_rows, fine_rows, pick)`` gives the relative RMS difference
     of the quantity being judged (irradiance or pixels) on the check subset.
     """
-    result = exact_irradiance(env, normals, nodes=nodes, tables=tables)
+    sub = band_subdivisions(env.bitmap, default_subdivisions(env.height))  # once for every run below
+    result = exact_irradiance(env, normals, nodes=nodes, tables=tables, subdivisions=sub)
     if not check or normals.shape[0] == 0:
         return result, math.nan, nodes
     while True:
-        fine = exact_irradiance(env, normals[pick], nodes=2 * nodes, tables=tables)
+        fine = exact_irradiance(env, normals[pick], nodes=2 * nodes, tables=tables, subdivisions=sub)
         accuracy = ACCURACY_SAFETY * measure(result[pick], fine, pick)
         if accuracy <= target or 2 * nodes > MAX_NODES:
             return result, accuracy, nodes
         nodes *= 2
-        result = exact_irradiance(env, normals, nodes=nodes, tables=tables)
+        result = exact_irradiance(env, normals, nodes=nodes, tables=tables, subdivisions=sub)
 
 
 def _rel_rmse(coarse: np.ndarray, fine: np.ndarray) -> float:
