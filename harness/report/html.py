@@ -164,8 +164,11 @@ def build_html(folder, data=None) -> str:
     with FigurePool(shared, worker_count(data.n_points, len(scene_figures))) as pool:
         for scene, kind in scene_figures:  # the page's largest plots: drawn by workers while the rest is built
             function, args = SCENE_FIGURES[kind]
-            pool.submit((scene, kind), function, *map(Shared, args), scene,
-                        **({"metric": "coeff_rel_error"} if kind == "coefficients" else {}))
+            pool.submit((scene, kind), function, *map(Shared, args), scene)
+        # the MC coefficients' own error depends on the lighting alone: one figure, from the scene with most seeds
+        mc_scene = max(data.scenes, key=lambda scene: _mc_seeds(data, scene), default=None)
+        if mc_scene is not None and _mc_seeds(data, mc_scene):
+            pool.submit("coefficients", "plots:error_vs_samples", Shared("data"), mc_scene, metric="coeff_rel_error")
         degrees, samplers = config.get("image_degrees") or [], config.get("samplers") or []
         if degrees and samplers:  # the samples x degrees mosaics: 2 per (scene, envmap)
             window = (config.get("mc_windows") or ["none"])[0]
@@ -179,8 +182,12 @@ def build_html(folder, data=None) -> str:
 
 # The plots of each scene's section: kind -> (function of harness.report.plots, its arguments before the scene)
 SCENE_FIGURES = {"degree": ("plots:error_vs_degree", ("rows", "groups")),
-                 "samples": ("plots:error_vs_samples", ("data",)),
-                 "coefficients": ("plots:error_vs_samples", ("data",)), "windows": ("plots:window_tradeoff", ("rows",))}
+                 "samples": ("plots:error_vs_samples", ("data",)), "windows": ("plots:window_tradeoff", ("rows",))}
+
+
+def _mc_seeds(data, scene: str) -> int:
+    """How many MC points ``scene`` has (its curves' seeds, summed)."""
+    return sum(len(data.mc.get(key)["resolved"]) for key in data.mc.keys() if key[0] == scene)
 
 
 def _page(folder, data, doc, config, scenes, envmaps, all_scenes, images, pool) -> str:
@@ -226,10 +233,13 @@ def _page(folder, data, doc, config, scenes, envmaps, all_scenes, images, pool) 
         parts.append(_figure(pool.result((scene, "samples")),
                              f"{scene}: MC error vs sample count N, per sampler and degree; the dashed line has "
                              "slope N^-1/2, dotted lines are the quadrature errors (N → ∞)."))
-        parts.append(_figure(pool.result((scene, "coefficients")),
-                             f"{scene}: relative error of the MC coefficients against the exact quadrature (no GT involved)."))
         parts.append(_figure(pool.result((scene, "windows")),
                              f"{scene}: windows – error (top) against the minimum irradiance over the sphere (bottom)."))
+    if "coefficients" in pool:
+        parts.append("<h2>MC coefficients</h2>")
+        parts.append(_figure(pool.result("coefficients"),
+                             "Relative L2 error of the MC coefficients against the exact quadrature, per envmap, sampler "
+                             "and degree (no GT and no scene involved: the lighting alone)."))
     degrees = config.get("image_degrees") or []
     if degrees:
         parts.append("<h2>Images: GT | SH | error</h2>")

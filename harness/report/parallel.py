@@ -78,6 +78,9 @@ class FigurePool:
         if self._pool is not None:
             self._futures[key] = self._pool.submit(_render, function, args, kwargs)
 
+    def __contains__(self, key) -> bool:
+        return key in self._jobs
+
     def result(self, key):
         if self._pool is not None:
             return self._futures[key].result()
