@@ -95,7 +95,15 @@ segments x nodes x 2 rows x 2 arc ends x one 16-float64 packet load (9
 anchored prefixes, the bitmap's two float32 samples widened exactly, a pad),
 plus 2 x 9 row totals per segment; the table is 128 bytes per texel (64 MB
 for a 1024 x 512 map, memoised for the last two maps). Normals go through in
-chunks of :data:`NORMAL_CHUNK`.
+chunks of :data:`NORMAL_CHUNK`, each normal's theta segments split over up to
+:data:`MAX_PARTS` lanes (:data:`LANES` a launch): Dr.Jit's LLVM back-end ran a
+launch of up to 2^18 lanes on one thread, so the bench's 16384 normals used
+one core (the brute force's launch still does). Measured in one process,
+paired, at the bench's 16384 random normals on ``city`` 1024 x 512 (load
+2.9-3.9 on 2 cores, so about one core each): the texel brute force 72.0 s,
+this rule 2.8 s unchecked (25.7x), 3.0-4.3 s with its check (median 3.6 s,
+19.8x); before (uniform cells, 4096-normal check) the check doubled the nodes
+to 4 on ``city`` and took 4.6x the brute force's speed.
 """
 
 from __future__ import annotations
