@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..io_utils import write_text_atomic
 from ..sweep.results import read_results_json
-from . import plots, seed_section
+from . import plots, representations, seed_section
 from .data import load_report_data
 from .images import colorbar_png
 from .page import _figure, _img, _load_png, _mosaic_png, _table
@@ -73,7 +73,12 @@ def _grid_transports(images: Path, scene, envmaps, degree: int, main_depth: int,
 PRT_KINDS = ("shadowed", "interreflected")
 
 
-def _prt_section(rows, config, images: Path, gt_names: dict | None = None) -> str:
+def _prt_scenes(rows) -> list:
+    """The scenes with PRT points, in the order of the transport table."""
+    return list(dict.fromkeys(r[0] for r in transport_table(rows)[1]))
+
+
+def _prt_section(rows, config, images: Path, gt_names: dict | None = None, figures=None) -> str:
     """Unshadowed SH vs shadowed vs interreflected PRT: table, plots, images (empty without PRT points)."""
     header, table = transport_table(rows)
     if not table:
@@ -92,7 +97,9 @@ def _prt_section(rows, config, images: Path, gt_names: dict | None = None) -> st
     degrees = config.get("image_degrees") or []
     main_depth = config["ground_truth"]["max_depth"]
     for scene in scenes:
-        parts.append(_figure(plots.transport_comparison(rows, scene),
+        key = ("transport", scene)
+        parts.append(_figure(figures.result(key) if figures is not None and key in figures
+                             else plots.transport_comparison(rows, scene),
                              f"{scene}: error vs SH degree of unshadowed SH, shadowed PRT and interreflected PRT, "
                              "each against its own GT (solid; quadrature coefficients, no window); dashed: unshadowed "
                              "and shadowed against the interreflected GT (what ignoring interreflection costs); "
@@ -162,6 +169,11 @@ def build_html(folder, data=None) -> str:
     scene_figures = [(scene, kind) for scene in all_scenes for kind in SCENE_FIGURES]
     shared = {"data": data, "rows": rows, "groups": groups}
     with FigurePool(shared, worker_count(data.n_points, len(scene_figures))) as pool:
+        # the sections' slowest figures first (the page is built in order: they are needed first)
+        for key, function, args in representations.figure_jobs(rows, images):
+            pool.submit(key, function, *(Shared(a) if a == "rows" else a for a in args))
+        for scene in _prt_scenes(rows):
+            pool.submit(("transport", scene), "plots:transport_comparison", Shared("rows"), scene)
         for scene, kind in scene_figures:  # the page's largest plots: drawn by workers while the rest is built
             function, args = SCENE_FIGURES[kind]
             pool.submit((scene, kind), function, *map(Shared, args), scene)
@@ -220,11 +232,11 @@ def _page(folder, data, doc, config, scenes, envmaps, all_scenes, images, pool) 
                   "against the Mitsuba GT (Mitsuba stays the arbiter), the spp the Mitsuba GT needed to reach its "
                   "target noise floor, and whether <code>ground_truth.max_spp</code> ran out first.</p>",
                   _table(header, table, left=2)]
-    parts.append(_prt_section(rows, config, images, (doc.get("figures") or {}).get("gt_images")))
+    parts.append(_prt_section(rows, config, images, (doc.get("figures") or {}).get("gt_images"), pool))
     parts.append(seed_section.section(folder, doc, rows))  # issue 14: the seed's grid, rotations, samples
     from .representations import section as representations_section  # issue 15: error vs floats per channel
 
-    parts.append(representations_section(rows, config, images))
+    parts.append(representations_section(rows, config, images, pool))
     for scene in all_scenes:
         parts.append(f"<h2>{html.escape(scene)}</h2>")
         parts.append(_figure(pool.result((scene, "degree")),

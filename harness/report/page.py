@@ -53,7 +53,8 @@ def _mosaic_png(rows) -> bytes | None:
 
     Encoded as lossy WebP at quality :data:`MOSAIC_WEBP_QUALITY`: these are 8-bit tone-mapped previews
     and error maps (the linear pixels are the EXR files beside them, the HDR tiles of the seed's grid),
-    measured 2.8-3.6x smaller than PNG on the default sweep's grids at the same encoding time.
+    measured 2.8-3.6x smaller than PNG on the default sweep's grids; method 2: 2.4x faster to encode than
+    method 4 for 3.5 % more bytes.
     """
     if all(t is None for r in rows for t in r):
         return None
@@ -62,7 +63,7 @@ def _mosaic_png(rows) -> bytes | None:
     from PIL import Image
 
     buf = io.BytesIO()
-    Image.fromarray(mosaic(rows)).save(buf, format="WEBP", quality=MOSAIC_WEBP_QUALITY, method=4)
+    Image.fromarray(mosaic(rows)).save(buf, format="WEBP", quality=MOSAIC_WEBP_QUALITY, method=2)
     return buf.getvalue()
 
 

@@ -1,11 +1,14 @@
 """The report's plots rendered on a pool of processes, beside the rest of the page.
 
-matplotlib draws on one core, and a default sweep's report has about 20 large
-multi-panel figures. They are independent, so :class:`FigurePool` submits them
-to ``spawn``-started worker processes (each holds one copy of the report's data)
-and the caller collects them by key once the rest of the page is built. Small
-reports (or ``SHBENCH_REPORT_WORKERS=0``) render in process, with the same
-bytes: a figure is a pure function of the data.
+matplotlib draws on one core, and a default sweep's report has about 30 large
+figures and mosaics. They are independent, so :class:`FigurePool` submits them
+to worker processes and the caller collects them by key while it builds the
+page. Workers are *forked*: they inherit the report's data (nothing is pickled
+but the figures' bytes), and, unlike ``spawn``, never re-import the caller's
+main script (a script without a ``__main__`` guard would run again in every
+worker). Where fork is unavailable, for small reports, with
+``SHBENCH_REPORT_WORKERS=0``, or if a worker dies, figures are drawn in process
+-- with the same bytes: a figure is a pure function of the data.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from __future__ import annotations
 import os
 
 WORKERS_ENV = "SHBENCH_REPORT_WORKERS"
-MIN_POINTS_FOR_POOL = 5000  # below this the figures take less time than starting a worker (~1.5 s)
+MIN_POINTS_FOR_POOL = 5000  # below this the figures take a few seconds: not worth the workers' memory
 
 _SHARED: dict = {}
 
@@ -60,33 +63,43 @@ class FigurePool:
     ``result`` later.
 
     ``shared``: the objects :class:`Shared` arguments name (e.g. the report data).
-    Use as a context manager; with ``workers == 0`` every figure is rendered in
-    process when it is asked for.
+    Use as a context manager (one pool at a time: the shared objects are
+    module state); with ``workers == 0`` every figure is rendered in process
+    when it is asked for.
     """
 
     def __init__(self, shared: dict, workers: int):
-        self._shared, self._jobs, self._futures, self._pool = shared, {}, {}, None
-        if workers > 0:
-            import multiprocessing
+        import multiprocessing
+
+        self._jobs, self._futures, self._pool = {}, {}, None
+        _init(shared)  # before any fork: the workers inherit it
+        if workers > 0 and "fork" in multiprocessing.get_all_start_methods():
             from concurrent.futures import ProcessPoolExecutor
 
-            self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_init, initargs=(shared,))
+            self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("fork"))
 
     def submit(self, key, function: str, *args, **kwargs) -> None:
         self._jobs[key] = (function, args, kwargs)
         if self._pool is not None:
-            self._futures[key] = self._pool.submit(_render, function, args, kwargs)
+            import warnings
+
+            with warnings.catch_warnings():  # Python >= 3.12 warns of fork beside threads; workers only draw
+                warnings.simplefilter("ignore", DeprecationWarning)
+                self._futures[key] = self._pool.submit(_render, function, args, kwargs)
 
     def __contains__(self, key) -> bool:
         return key in self._jobs
 
     def result(self, key):
         if self._pool is not None:
-            return self._futures[key].result()
-        function, args, kwargs = self._jobs[key]
-        _init(self._shared)
-        return _render(function, args, kwargs)
+            from concurrent.futures.process import BrokenProcessPool
+
+            try:
+                return self._futures[key].result()
+            except BrokenProcessPool:  # a worker died (killed, out of memory): draw the rest here
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = None
+        return _render(*self._jobs[key])
 
     def __enter__(self):
         return self

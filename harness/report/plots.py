@@ -39,21 +39,22 @@ def _png(fig) -> bytes:
     height = fig.get_size_inches()[1]
     fig.subplots_adjust(left=0.09, right=0.98, bottom=0.35 / height + 0.02, top=1 - 0.55 / height,
                         wspace=0.35, hspace=0.45)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    _plt().close(fig)
-    return palette_png(buf.getvalue())
+    return figure_png(fig)
 
 
-def palette_png(png: bytes) -> bytes:
-    """A plot's PNG with an adaptive 256-colour palette: line art has few colours (measured 2-3x smaller)."""
+def figure_png(fig, dpi: int = 90) -> bytes:
+    """A figure as a PNG with an adaptive 256-colour palette (line art has few colours: measured 2-3x smaller),
+    quantised from the Agg canvas itself (no intermediate RGB PNG to encode and decode again); closes it."""
     from PIL import Image
 
-    with Image.open(io.BytesIO(png)) as im:
-        small = im.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    fig.set_dpi(dpi)
+    fig.canvas.draw()
+    rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3]
+    _plt().close(fig)
+    small = Image.fromarray(rgb).quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
     out = io.BytesIO()
     small.save(out, format="PNG", optimize=True)
-    return out.getvalue() if out.tell() < len(png) else png
+    return out.getvalue()
 
 
 def _finite(v):

@@ -100,12 +100,7 @@ def error_vs_floats(rows, scene: str) -> bytes | None:
         ax.xaxis.set_minor_locator(plt.NullLocator())
     fig.subplots_adjust(left=0.08, right=0.98, top=1 - 0.55 / height,
                         bottom=(0.45 + 0.16 * legend_rows) / height + 0.02, wspace=0.3, hspace=0.5)
-    import io
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    plt.close(fig)
-    return plots.palette_png(buf.getvalue())
+    return plots.figure_png(fig)
 
 
 def representation_table(rows) -> tuple[list, list]:
@@ -138,10 +133,41 @@ def _display(r) -> str:
     return format_error(r.get(METRIC), r.get("rel_rmse_upper"), plots._resolved(r))
 
 
-def section(rows, config: dict, images: Path) -> str:
-    """HTML of the representations section ('' when the sweep has none)."""
-    from .page import _figure, _img, _load_png, _mosaic_png, _table
+def figure_jobs(rows, images: Path) -> list:
+    """[(key, "module:function", args)] of this section's figures, for :class:`harness.report.parallel.FigurePool`.
+
+    ``"rows"`` in args names the report's shared rows.
+    """
+    reps = _rep_rows(rows)
+    names = list(dict.fromkeys(r["representation"] for r in reps))
+    jobs = []
+    for scene in dict.fromkeys(r["scene"] for r in reps):
+        jobs.append((("floats", scene), "representations:error_vs_floats", ("rows", scene)))
+        for env in dict.fromkeys(r["envmap"] for r in reps if r["scene"] == scene):
+            jobs.append((("rep-images", scene, env), "representations:images_mosaic",
+                         (images, f"{scene}__{env}", tuple(names))))
+    return jobs
+
+
+def images_mosaic(images: Path, base: str, names) -> bytes | None:
+    """GT then each representation's image (top row) over their error maps (bottom row), one WebP."""
+    from .page import _load_png, _mosaic_png
+
+    shaded = [_load_png(images / f"{base}__gt.png")] + [_load_png(images / f"{base}__rep-{n}.png") for n in names]
+    errors = [None] + [_load_png(images / f"{base}__rep-{n}__error.png") for n in names]
+    return _mosaic_png([shaded, errors])
+
+
+def section(rows, config: dict, images: Path, figures=None) -> str:
+    """HTML of the representations section ('' when the sweep has none).
+
+    ``figures``: a :class:`harness.report.parallel.FigurePool` holding :func:`figure_jobs` (else drawn here).
+    """
+    from .page import _figure, _img, _table
     from .images import colorbar_png
+
+    def figure(key, function, *args):
+        return figures.result(key) if figures is not None and key in figures else function(*args)
 
     reps = _rep_rows(rows)
     if not reps:
@@ -156,16 +182,15 @@ def section(rows, config: dict, images: Path) -> str:
     header, table = representation_table(rows)
     parts.append(_table(header, table, left=1))
     for scene in dict.fromkeys(r["scene"] for r in reps):
-        parts.append(_figure(error_vs_floats(rows, scene), f"{scene}: error vs floats per channel, per envmap."))
+        parts.append(_figure(figure(("floats", scene), error_vs_floats, rows, scene),
+                             f"{scene}: error vs floats per channel, per envmap."))
     names = list(dict.fromkeys(r["representation"] for r in reps))
     parts.append(f"<h3>Images per representation</h3><p>Columns: GT, then {html.escape(', '.join(names))}; "
                  f"error maps below each (legend {_img(colorbar_png(), 'error colour bar', 200)}).</p>")
     for scene in dict.fromkeys(r["scene"] for r in reps):
         for env in dict.fromkeys(r["envmap"] for r in reps if r["scene"] == scene):
             base = f"{scene}__{env}"
-            shaded = [_load_png(images / f"{base}__gt.png")] + [_load_png(images / f"{base}__rep-{n}.png") for n in names]
-            errors = [None] + [_load_png(images / f"{base}__rep-{n}__error.png") for n in names]
-            png = _mosaic_png([shaded, errors])
+            png = figure(("rep-images", scene, env), images_mosaic, images, base, tuple(names))
             if png is None:
                 continue
             parts.append(f"<details{' open' if not parts[-1].startswith('<details') else ''}><summary>"
