@@ -42,10 +42,11 @@ class Environment:
             raise ValueError(f"bitmap must have shape (H, W, 3), got {bitmap.shape}")
         if bitmap.shape[0] < 2 or bitmap.shape[1] < 1:
             raise ValueError(f"bitmap of shape {bitmap.shape} is too small")
-        rot = np.asarray(self.to_world, dtype=np.float64)
+        rot = np.array(self.to_world, dtype=np.float64, copy=True)
         if rot.shape != (3, 3) or not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6):
             raise ValueError("to_world must be a 3x3 rotation matrix")
         bitmap.setflags(write=False)
+        rot.setflags(write=False)  # both private and read-only: the content hash is computed once
         object.__setattr__(self, "bitmap", bitmap)
         object.__setattr__(self, "to_world", rot)
 
@@ -75,12 +76,16 @@ class Environment:
         return mi.ScalarTransform4f(matrix.tolist())
 
     def content_hash(self) -> str:
-        """SHA-256 of the bitmap bytes, its shape and the rotation."""
-        h = hashlib.sha256()
-        h.update(str(self.bitmap.shape).encode())
-        h.update(self.bitmap.tobytes())
-        h.update(np.round(self.to_world, 12).tobytes())
-        return h.hexdigest()
+        """SHA-256 of the bitmap bytes, its shape and the rotation (computed once: both are read-only copies)."""
+        cached = self.__dict__.get("_content_hash")
+        if cached is None:
+            h = hashlib.sha256()
+            h.update(str(self.bitmap.shape).encode())
+            h.update(self.bitmap.data)
+            h.update(np.round(self.to_world, 12).tobytes())
+            cached = h.hexdigest()
+            object.__setattr__(self, "_content_hash", cached)
+        return cached
 
     def integral(self) -> np.ndarray:
         """Exact  int L dw  (3,) of the bilinear radiance function [W m^-2]."""
