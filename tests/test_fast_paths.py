@@ -77,6 +77,20 @@ def test_quadrature_chunking_does_not_change_the_result(rng, monkeypatch):
     np.testing.assert_allclose(chunked, whole, rtol=0, atol=FLOAT64_SUMS * np.abs(whole).max())
 
 
+def test_fft_rows_over_threads_give_the_bytes_of_one_thread(rng, monkeypatch):
+    """The FFT row stage spreads its chunks of rows over threads: the same bits on 1, 2 and 3 of them."""
+    bitmap = rng.uniform(0, 1, (40, 128, 3))
+    monkeypatch.setattr(quadrature, "CHUNK_ELEMENTS", 7 * 128 * 3)  # 6 chunks, the last one short
+    monkeypatch.setattr(quadrature, "FFT_THREAD_MIN_ELEMENTS", 1)
+    results = []
+    for threads in ("1", "2", "3"):
+        monkeypatch.setenv("SHBENCH_THREADS", threads)
+        results.append(quadrature._row_spectrum(bitmap, 20, method="fft"))
+    assert all(np.array_equal(results[0], r) for r in results[1:])
+    dft = quadrature._row_spectrum(bitmap, 20, method="dft")
+    np.testing.assert_allclose(results[0], dft, rtol=0, atol=1e-12 * np.abs(dft).max())
+
+
 @pytest.mark.parametrize("height,degree", [(2, 3), (17, 8), (256, 16)])
 def test_column_weights_equal_dense_basis_version(height, degree):
     fast = quadrature.column_weights(height, degree)

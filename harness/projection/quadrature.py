@@ -60,6 +60,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -400,9 +401,23 @@ def _rfft_rows(rows: np.ndarray) -> np.ndarray:
 
     Not ducc0's even where it is installed: the two give different bits
     (measured: up to 2e-14 apart on rows of 4096), and the exact projection
-    must give the same bytes on every install (issue 17).
+    must give the same bytes on every install (issue 17). :func:`_row_spectrum`
+    calls numpy's rfft on chunks of rows, the chunks spread over threads.
     """
     return np.fft.rfft(rows, axis=-1)
+
+
+FFT_THREAD_MIN_ELEMENTS = 1 << 21  # below this (a 1024x512 map has 1.6e6 values) threads cost more than they save
+
+
+def _fft_workers(n_elements: int) -> int:
+    """Threads for the FFT row stage: ``$SHBENCH_THREADS`` or the CPUs this process may use (1 for small maps)."""
+    if n_elements < FFT_THREAD_MIN_ELEMENTS:
+        return 1
+    value = os.environ.get("SHBENCH_THREADS", "")
+    if value.isdigit() and int(value) > 0:
+        return int(value)
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def _use_fft(width: int, degree: int) -> bool:
@@ -439,20 +454,36 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
     blocks = [out[:, :channels * n0].reshape(height, n0, channels),
               out[:, channels * n0:].reshape(height, n1, channels)]
     rows = max(1, min(height, CHUNK_ELEMENTS // max(1, width * channels)))
-    buffer = np.empty((rows, channels, width))
     if method == "fft":
         factors = _fft_factors(width, degree)
         parity_factors = [factors[mpar::2, None] for mpar in (0, 1)]
-        for r0 in range(0, height, rows):
+        buffers = {}
+
+        def rows_of(r0: int) -> None:  # one chunk of rows, start to end: copy, FFT, weights, class split
+            import threading
+
             r1 = min(height, r0 + rows)
-            chunk = buffer[: r1 - r0]
+            own = buffers.setdefault(threading.get_ident(), np.empty((rows, channels, width)))
+            chunk = own[: r1 - r0]
             chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
-            spectrum = _rfft_rows(chunk.reshape(-1, width)).reshape(r1 - r0, channels, -1)  # 2-D FFT: faster than over a 3-D axis
+            spectrum = np.fft.rfft(chunk.reshape(-1, width), axis=-1).reshape(r1 - r0, channels, -1)  # 2-D FFT
             for mpar, block in enumerate(blocks):  # weights, class split and (m, C) order in one pass
                 np.multiply(spectrum[:, :, mpar:n:2].transpose(0, 2, 1), parity_factors[mpar], out=block[r0:r1])
+
+        starts = range(0, height, rows)
+        workers = min(len(starts), _fft_workers(height * width * channels))
+        if workers > 1:  # chunks write disjoint rows of out, and each row's numbers do not depend on the split
+            from concurrent.futures import ThreadPoolExecutor
+
+            with ThreadPoolExecutor(workers) as pool:
+                list(pool.map(rows_of, starts))
+        else:
+            for r0 in starts:
+                rows_of(r0)
         return out.view(np.float64)
     table = _row_table(width, degree)
     k = table.shape[1]
+    buffer = np.empty((rows, channels, width))
     product = np.empty((rows * channels, k))
     with _blas_threads(2.0 * height * channels * width * k):
         for r0 in range(0, height, rows):
