@@ -407,7 +407,7 @@ def _rfft_rows(rows: np.ndarray) -> np.ndarray:
     return np.fft.rfft(rows, axis=-1)
 
 
-FFT_THREAD_MIN_ELEMENTS = 1 << 21  # below this (a 1024x512 map has 1.6e6 values) threads cost more than they save
+FFT_THREAD_MIN_ELEMENTS = 1 << 19  # below this (512x256 RGB: 3.9e5 values) threads cost more than they save
 
 
 def _fft_workers(n_elements: int) -> int:
