@@ -2,8 +2,9 @@
 
 The unit of work is one group - (scene, envmap) under the sweep's GT settings:
 its ground truth, G-buffer, transfer and every point of it - so each worker
-renders each GT once. A group's work is a pure function of its inputs
-(:func:`harness.sweep.run.compute_group`): results (rows and image bytes)
+renders each GT once. A group's work is a pure function of its inputs, the
+``compute`` an executor is given (:func:`harness.sweep.run.compute_group`,
+a module-level function, so it reaches Dask workers by name): results (rows and image bytes)
 come back to the client, which writes them atomically, so resume works the
 same everywhere and a retried task recomputes the same numbers. Workers that
 share a filesystem also share the GT cache (``$SHBENCH_CACHE_DIR``).
@@ -65,15 +66,14 @@ class LocalExecutor:
     def describe(self) -> dict:
         return {"executor": "local"}
 
-    def run(self, tasks, on_result, on_group_start=None) -> list[GroupFailure]:
-        from .run import compute_group
-
+    def run(self, tasks, on_result, on_group_start=None, *, compute) -> list[GroupFailure]:
+        """``compute(group, units, config)`` yields the group's unit results; each goes to ``on_result``."""
         failures = []
         for group, units, config in tasks:
             if on_group_start:
                 on_group_start(group)
             try:
-                for result in compute_group(group, units, config):
+                for result in compute(group, units, config):
                     on_result(result)
             except UserError:
                 raise
@@ -99,14 +99,12 @@ def _injected_fault(group) -> None:
         raise RuntimeError(f"injected fault ({FAULT_ENV}) in group {group.label}")
 
 
-def _compute_group_task(group, units, config, cache_dir):
+def _compute_group_task(compute, group, units, config, cache_dir):
     """Runs on a Dask worker: the whole group, results returned (no shared filesystem needed)."""
     if cache_dir:
         os.environ.setdefault("SHBENCH_CACHE_DIR", cache_dir)
     _injected_fault(group)
-    from .run import compute_group
-
-    return list(compute_group(group, units, config))
+    return list(compute(group, units, config))
 
 
 class DaskExecutor:
@@ -148,14 +146,15 @@ class DaskExecutor:
         return {"executor": "dask", "scheduler": self.scheduler or "LocalCluster",
                 "workers": len(info.get("workers", {})), "retries": self.retries}
 
-    def run(self, tasks, on_result, on_group_start=None) -> list[GroupFailure]:
+    def run(self, tasks, on_result, on_group_start=None, *, compute) -> list[GroupFailure]:
+        """As :meth:`LocalExecutor.run`; ``compute`` must be importable by name on the workers."""
         from distributed import as_completed
 
         cache_dir = os.environ.get("SHBENCH_CACHE_DIR")
         futures = {}
         for group, units, config in tasks:
             # pure=False: the key must not be shared with another sweep's identical task
-            future = self.client.submit(_compute_group_task, group, units, config, cache_dir, pure=False,
+            future = self.client.submit(_compute_group_task, compute, group, units, config, cache_dir, pure=False,
                                         retries=self.retries,
                                         key=f"shbench-{group.scene}-{group.envmap}-{os.getpid()}-{id(units)}")
             futures[future] = (group, units)

@@ -884,7 +884,8 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
     writer = UnitWriter(write_unit)
     try:
         failures = executor.run(tasks, writer.submit,
-                                lambda group: bar.set_description(f"{group.label}: ground truth"))
+                                lambda group: bar.set_description(f"{group.label}: ground truth"),
+                                compute=compute_group)
     except BaseException:
         writer.close(raise_error=False)  # what was computed is still written: resume keeps it
         bar.close()
