@@ -12,7 +12,7 @@ from . import plots, representations, seed_section
 from .data import load_report_data
 from .images import colorbar_png
 from .page import _figure, _img, _load_png, _mosaic_png, _table
-from .parallel import FigurePool, Shared, worker_count
+from .parallel import FigurePool, Shared, drawn, worker_count
 from .summary import markdown, reference_table, summary_table, transport_table
 
 STYLE = """
@@ -97,9 +97,7 @@ def _prt_section(rows, config, images: Path, gt_names: dict | None = None, figur
     degrees = config.get("image_degrees") or []
     main_depth = config["ground_truth"]["max_depth"]
     for scene in scenes:
-        key = ("transport", scene)
-        parts.append(_figure(figures.result(key) if figures is not None and key in figures
-                             else plots.transport_comparison(rows, scene),
+        parts.append(_figure(drawn(figures, ("transport", scene), plots.transport_comparison, rows, scene),
                              f"{scene}: error vs SH degree of unshadowed SH, shadowed PRT and interreflected PRT, "
                              "each against its own GT (solid; quadrature coefficients, no window); dashed: unshadowed "
                              "and shadowed against the interreflected GT (what ignoring interreflection costs); "
@@ -178,8 +176,9 @@ def build_html(folder, data=None) -> str:
             function, args = SCENE_FIGURES[kind]
             pool.submit((scene, kind), function, *map(Shared, args), scene)
         # the MC coefficients' own error depends on the lighting alone: one figure, from the scene with most seeds
-        mc_scene = max(data.scenes, key=lambda scene: _mc_seeds(data, scene), default=None)
-        if mc_scene is not None and _mc_seeds(data, mc_scene):
+        seeds = {scene: _mc_seeds(data, scene) for scene in data.scenes}
+        mc_scene = max(seeds, key=seeds.get, default=None)
+        if mc_scene is not None and seeds[mc_scene]:
             pool.submit("coefficients", "plots:error_vs_samples", Shared("data"), mc_scene, metric="coeff_rel_error")
         degrees, samplers = config.get("image_degrees") or [], config.get("samplers") or []
         if degrees and samplers:  # the samples x degrees mosaics: 2 per (scene, envmap)

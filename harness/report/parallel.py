@@ -108,3 +108,9 @@ class FigurePool:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=exc[0] is not None)
         return False
+
+
+def drawn(figures, key, function, *args):
+    """The figure ``key`` from ``figures`` (a :class:`FigurePool`, or None) if it was submitted there,
+    else ``function(*args)`` drawn here: what a page section calls for each of its figures."""
+    return figures.result(key) if figures is not None and key in figures else function(*args)

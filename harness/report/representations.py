@@ -165,9 +165,7 @@ def section(rows, config: dict, images: Path, figures=None) -> str:
     """
     from .page import _figure, _img, _table
     from .images import colorbar_png
-
-    def figure(key, function, *args):
-        return figures.result(key) if figures is not None and key in figures else function(*args)
+    from .parallel import drawn
 
     reps = _rep_rows(rows)
     if not reps:
@@ -182,7 +180,7 @@ def section(rows, config: dict, images: Path, figures=None) -> str:
     header, table = representation_table(rows)
     parts.append(_table(header, table, left=1))
     for scene in dict.fromkeys(r["scene"] for r in reps):
-        parts.append(_figure(figure(("floats", scene), error_vs_floats, rows, scene),
+        parts.append(_figure(drawn(figures, ("floats", scene), error_vs_floats, rows, scene),
                              f"{scene}: error vs floats per channel, per envmap."))
     names = list(dict.fromkeys(r["representation"] for r in reps))
     parts.append(f"<h3>Images per representation</h3><p>Columns: GT, then {html.escape(', '.join(names))}; "
@@ -190,7 +188,7 @@ def section(rows, config: dict, images: Path, figures=None) -> str:
     for scene in dict.fromkeys(r["scene"] for r in reps):
         for env in dict.fromkeys(r["envmap"] for r in reps if r["scene"] == scene):
             base = f"{scene}__{env}"
-            png = figure(("rep-images", scene, env), images_mosaic, images, base, tuple(names))
+            png = drawn(figures, ("rep-images", scene, env), images_mosaic, images, base, tuple(names))
             if png is None:
                 continue
             parts.append(f"<details{' open' if not parts[-1].startswith('<details') else ''}><summary>"
