@@ -407,8 +407,24 @@ def _coefficient_sets(ctx: GroupContext, unit: Unit, config: SweepConfig) -> dic
     return sets
 
 
-_MC_SETS: OrderedDict = OrderedDict()  # (envmap content, sampler, seed, samples, degree) -> sets, this process
-_MC_SETS_MAX = 512  # ~28 KB each at degree 16 with 4 sample counts
+class _ProcessCache(OrderedDict):
+    """What groups of this process share, least recently used first; at most ``size`` entries."""
+
+    def __init__(self, size: int):
+        super().__init__()
+        self.size = size
+
+    def get_or_compute(self, key, compute):
+        if key in self:
+            self.move_to_end(key)
+            return self[key]
+        value = self[key] = compute()
+        while len(self) > self.size:
+            self.popitem(last=False)
+        return value
+
+
+_MC_SETS = _ProcessCache(512)  # (envmap content, sampler, seed, samples, degree) -> sets; ~28 KB each at L16, 4 N
 
 
 def _mc_sets(ctx: GroupContext, sampler: str, seed: int, samples: tuple, degree: int) -> dict:
@@ -420,15 +436,11 @@ def _mc_sets(ctx: GroupContext, sampler: str, seed: int, samples: tuple, degree:
     """
     from ..projection import project_mc_nested
 
-    key = (_lighting_key(ctx), sampler, seed, samples, degree)
-    if key in _MC_SETS:
-        _MC_SETS.move_to_end(key)
-        return _MC_SETS[key]
-    nested = project_mc_nested(ctx.env, degree, sampler=sampler, n_samples=list(samples), seed=seed)
-    sets = _MC_SETS[key] = {n: c.values for n, c in nested.items()}
-    while len(_MC_SETS) > _MC_SETS_MAX:
-        _MC_SETS.popitem(last=False)
-    return sets
+    def project():
+        nested = project_mc_nested(ctx.env, degree, sampler=sampler, n_samples=list(samples), seed=seed)
+        return {n: c.values for n, c in nested.items()}
+
+    return _MC_SETS.get_or_compute((_lighting_key(ctx), sampler, seed, samples, degree), project)
 
 
 @dataclass(frozen=True)
@@ -448,8 +460,7 @@ class LightingPoints:
     sphere_min: np.ndarray
 
 
-_LIGHTING_POINTS: OrderedDict = OrderedDict()  # (lighting, coefficients' digest, N, window, degrees, K)
-_LIGHTING_POINTS_MAX = 512  # ~0.2 MB each at degree 16 with 28 points
+_LIGHTING_POINTS = _ProcessCache(512)  # (lighting, coefficients' digest, N, window, degrees, K); ~0.2 MB each
 
 
 def _lighting_points(ctx: GroupContext, unit: Unit, config: SweepConfig, degrees) -> LightingPoints:
@@ -460,20 +471,22 @@ def _lighting_points(ctx: GroupContext, unit: Unit, config: SweepConfig, degrees
     five scenes of an envmap share them: keyed by the lighting's content and
     the coefficient arrays' bytes, sharing changes no number.
     """
-    from ..sh.windows import apply_window, sphere_irradiance_batch
-
     k_max = n_coefficients(config.max_degree)
     sets = _coefficient_sets(ctx, unit, config)
     key = (_lighting_key(ctx), _arrays_digest([ctx.exact, *sets.values()]), tuple(sets), unit.window,
            tuple(degrees), k_max)
-    if key in _LIGHTING_POINTS:
-        _LIGHTING_POINTS.move_to_end(key)
-        return _LIGHTING_POINTS[key]
+    return _LIGHTING_POINTS.get_or_compute(key, lambda: _compute_lighting_points(ctx, sets, unit.window, degrees,
+                                                                                  k_max))
+
+
+def _compute_lighting_points(ctx: GroupContext, sets: dict, window: str, degrees, k_max: int) -> LightingPoints:
+    from ..sh.windows import apply_window, sphere_irradiance_batch
+
     points, batch = [], []
     for n_samples, full in sets.items():
         for degree in degrees:
             k = n_coefficients(degree)
-            coeffs, strength = apply_window(full[:k], unit.window)
+            coeffs, strength = apply_window(full[:k], window)
             padded = np.zeros((k_max, 3))
             padded[:k] = coeffs
             error = float(np.linalg.norm(full[:k] - ctx.exact[:k]) / np.linalg.norm(ctx.exact[:k]))
@@ -485,12 +498,8 @@ def _lighting_points(ctx: GroupContext, unit: Unit, config: SweepConfig, degrees
     mean_e = math.pi * rec709_luminance(coefficients[0].T) / math.sqrt(4 * math.pi)
     with np.errstate(divide="ignore", invalid="ignore"):
         sphere_min = rec709_luminance(np.moveaxis(sphere, 1, -1)).min(axis=0) / mean_e
-    lighting = LightingPoints(tuple(points), coefficients, _radiance_errors(ctx, coefficients),
-                              (sphere < 0).any(axis=1).mean(axis=0), sphere_min)
-    _LIGHTING_POINTS[key] = lighting
-    while len(_LIGHTING_POINTS) > _LIGHTING_POINTS_MAX:
-        _LIGHTING_POINTS.popitem(last=False)
-    return lighting
+    return LightingPoints(tuple(points), coefficients, _radiance_errors(ctx, coefficients),
+                          (sphere < 0).any(axis=1).mean(axis=0), sphere_min)
 
 
 def _arrays_digest(arrays) -> bytes:
