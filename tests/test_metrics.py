@@ -257,3 +257,17 @@ def test_batch_statistics_leave_their_inputs_alone_and_equal_the_one_point_form(
         per_pixel = (diff ** 2).mean(axis=1) - var.mean(axis=1)
         assert one.mse_debiased_stderr == pytest.approx(float(per_pixel.std(ddof=1) / np.sqrt(400)), rel=1e-12)
         assert batch["mse_debiased"][p] == pytest.approx(float(per_pixel.mean()), rel=1e-12)
+
+
+def test_preview_lookup_equals_tone_map_then_rounding():
+    """The preview's step lookup gives the bytes of rounding tone_map itself, over 12 decades and negatives."""
+    from harness.report.images import preview, to_uint8
+
+    rng = np.random.default_rng(5)
+    image = 10.0 ** rng.uniform(-6, 6, (64, 64, 3)) * rng.choice([-1.0, 1.0], (64, 64, 3), p=[0.1, 0.9])
+    image[0, :4] = np.array([0.0, 1.0, 1e30, -1e30])[:, None]
+    for exposure in (0.3, 1.0, 7.5):
+        expected = to_uint8(tone_map(image, exposure))
+        np.testing.assert_array_equal(preview(image, exposure), expected)
+    ramp = np.linspace(0.0, 4.0, 200_001)[:, None, None] * np.ones((1, 1, 3))  # every step, both sides of it
+    np.testing.assert_array_equal(preview(ramp, 1.0), to_uint8(tone_map(ramp, 1.0)))

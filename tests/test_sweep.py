@@ -514,3 +514,24 @@ def test_exact_reference_is_cached(convex, tmp_path):
     for r in read_csv(again.output / "results.csv"):
         if r["reference"] == "exact":
             assert r["rel_rmse"] == first[tuple(r[c] for c in IDENTITY)]["rel_rmse"]
+
+
+@pytest.mark.parametrize("images", ["shown", "all"])
+def test_point_images_are_those_the_report_shows_unless_all(images):
+    """report.images: "shown" writes the unwindowed quadrature and the first sampler's first seed only;
+    "all" also every quadrature window and every sampler's first seed."""
+    from harness.sweep.plan import plan
+
+    config = SweepConfig(**dict(TINY, windows=("none", "hann"), images=images))
+    stored = {(u.method, u.window, u.sampler, u.seed) for u in plan(config) if sweep_run._stores_images(u, config)}
+    expected = {("quadrature", "none", None, None), ("mc", "none", "uniform", 0)}
+    if images == "all":
+        expected |= {("quadrature", "hann", None, None), ("mc", "none", "stratified", 0)}
+    assert stored == expected
+    with pytest.raises(UserError, match="report.images must be one of"):
+        from_dict({"report": {"images": "some"}}, "x.toml")
+
+
+def test_default_images_key_keeps_the_config_hash():
+    assert "images" not in SweepConfig(**TINY).to_dict()
+    assert SweepConfig(**dict(TINY, images="all")).config_hash() != SweepConfig(**TINY).config_hash()

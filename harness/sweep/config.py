@@ -49,6 +49,7 @@ Example (``configs/default-sweep.toml``)::
     [report]
     image_degrees = [0, 1, 2, 4, 8]
     perceptual = "quadrature"      # which points get SSIM/FLIP
+    images = "shown"               # point images: those the report shows, or "all" quadrature windows / samplers
 
 Transport axis. Every point has a ``transport``: ``unshadowed`` (classic SH
 irradiance, judged against the GT of ``ground_truth.max_depth``), and, in the
@@ -82,6 +83,7 @@ CONFIGS_DIR = data_dir("configs")
 DEFAULT_CONFIG = CONFIGS_DIR / "default-sweep.toml"
 GT_SAMPLERS = ("multijitter", "stratified", "ldsampler", "orthogonal", "independent")
 PERCEPTUAL = ("none", "quadrature", "first-seed", "all")
+IMAGES = ("shown", "all")
 TRANSPORTS = ("unshadowed", "shadowed", "interreflected")
 PRT_TRANSPORTS = TRANSPORTS[1:]
 
@@ -130,6 +132,13 @@ class SweepConfig:
     windows : SH windowing applied before shading ("none" = plain truncation).
     ground_truth : GroundTruthConfig
     image_degrees : degrees for which the report stores GT | SH | error images.
+    images : {"shown", "all"}
+        Which points at ``image_degrees`` get their EXR, PNG and error PNG in
+        ``images/``: "shown", those the report shows (unwindowed quadrature, the
+        first MC sampler's first seed, the PRT comparison); "all", also every
+        quadrature window and the first seed of every MC sampler. An image set
+        costs ~15 ms of encoding and fsync at 128^2: "all" adds ~2100 files to
+        the default sweep.
     perceptual : {"none", "quadrature", "first-seed", "all"}
         Which points get SSIM and FLIP: none; unwindowed quadrature points;
         those and MC points of the first seed; every point. Together they cost
@@ -168,6 +177,7 @@ class SweepConfig:
     ground_truth: GroundTruthConfig = field(default_factory=GroundTruthConfig)
     image_degrees: tuple[int, ...] = (0, 1, 2, 4, 8)
     perceptual: str = "quadrature"
+    images: str = "shown"
     mc_windows: tuple[str, ...] = ("none",)
     mc_degrees: tuple[int, ...] = ()
     prt_scenes: tuple[str, ...] = ()
@@ -252,6 +262,8 @@ class SweepConfig:
         for key in ("representations", "representation_scenes", "prt_degrees"):
             if not doc[key]:  # configs without the axis keep the hash they had before it existed
                 del doc[key]
+        if doc["images"] == "shown":  # the default keeps the hash configs had before the key existed
+            del doc["images"]
         return doc
 
     def config_hash(self) -> str:
@@ -321,6 +333,8 @@ def validate(c: SweepConfig) -> None:
         object.__setattr__(c, "mc_degrees", c.degrees)
     if c.perceptual not in PERCEPTUAL:
         raise UserError(f"report.perceptual must be one of {', '.join(PERCEPTUAL)}, got {c.perceptual!r}")
+    if c.images not in IMAGES:
+        raise UserError(f"report.images must be one of {', '.join(IMAGES)}, got {c.images!r}")
     object.__setattr__(c, "image_degrees", tuple(d for d in _int_list(c.image_degrees or [0], "report.image_degrees", 0, MAX_DEGREE) if d in c.degrees) if c.image_degrees else ())
     g = c.ground_truth
     if not isinstance(g, GroundTruthConfig):
@@ -402,7 +416,7 @@ _TABLE_KEYS = {
     "prt": {"scenes", "envmaps", "transports", "methods", "windows", "rays", "bounces", "seed", "degrees"},
     "mc": {"samplers", "samples", "windows", "scene_seeds", "degrees"},
     "ground_truth": {f.name for f in fields(GroundTruthConfig)},
-    "report": {"image_degrees", "perceptual"},
+    "report": {"image_degrees", "perceptual", "images"},
     "rotations": {"angles", "axis", "scenes", "envmaps", "degrees"},
 }
 
@@ -458,7 +472,7 @@ def from_dict(doc: dict, source: str = "config") -> SweepConfig:
     for key in ("scenes", "envmaps", "transports", "methods", "windows", "rays", "bounces", "seed", "degrees"):
         if key in doc.get("prt", {}):
             kwargs[f"prt_{key}"] = doc["prt"][key]
-    for key in ("image_degrees", "perceptual"):
+    for key in ("image_degrees", "perceptual", "images"):
         if key in doc.get("report", {}):
             kwargs[key] = doc["report"][key]
     for key in ("angles", "axis", "scenes", "envmaps", "degrees"):

@@ -614,11 +614,16 @@ def _radiance_errors(ctx: GroupContext, coefficients) -> np.ndarray:
 
 
 def _stores_images(unit: Unit, config: SweepConfig) -> bool:
+    """Whether the unit's points at ``image_degrees`` write images (``report.images``): by default those
+    the report shows, the unwindowed quadrature (PRT comparison included) and the first MC sampler's
+    first seed; with "all" also every quadrature window and every sampler's first seed."""
+    shown_window = unit.window == ("none" if "none" in config.windows else config.windows[0])
     if unit.transport != "unshadowed":  # PRT: the comparison images, quadrature without window
-        return unit.method == "quadrature" and unit.window == ("none" if "none" in config.windows else config.windows[0])
+        return unit.method == "quadrature" and shown_window
+    every = config.images == "all"
     if unit.method == "quadrature":
-        return True
-    return bool(config.samplers) and unit.sampler == config.samplers[0] and unit.seed == config.seeds[0] \
+        return every or shown_window
+    return bool(config.samplers) and (every or unit.sampler == config.samplers[0]) and unit.seed == config.seeds[0] \
         and unit.window == config.mc_windows[0]
 
 
