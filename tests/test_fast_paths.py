@@ -310,3 +310,25 @@ def test_baseline_texel_projection_converges_to_exact_quadrature():
         exact = quadrature.project_latlong(env.bitmap, 4, env.to_world)
         gaps.append(relative_error(baselines.project_texels(env, 4), exact))
     assert gaps[1] < 0.35 * gaps[0]
+
+
+def test_ducc0_row_fft_equals_numpys_rfft(rng):
+    """The rows' FFT is ducc0's (one implementation on every install); numpy's rfft agrees to float64 rounding."""
+    rows = rng.uniform(0, 1, (12, 4096))
+    out = np.empty((12, 2049), np.complex128)
+    ours = quadrature._rfft_rows(rows, out)
+    assert ours is out
+    reference = np.fft.rfft(rows, axis=-1)
+    assert np.abs(ours - reference).max() < 1e-13 * np.abs(reference).max()
+
+
+@pytest.mark.parametrize("method", ["fft", "dft"])
+def test_reused_row_buffers_do_not_carry_over_between_maps(rng, monkeypatch, method):
+    """The row stage reuses its work buffers: a map after a larger and a smaller one gives its own bytes."""
+    monkeypatch.setattr(quadrature, "FFT_THREAD_MIN_ELEMENTS", 1)
+    monkeypatch.setenv("SHBENCH_THREADS", "2")
+    first, large, small = rng.uniform(0, 1, (24, 96, 3)), rng.uniform(0, 9, (64, 256, 3)), rng.uniform(0, 1, (4, 32, 1))
+    before = quadrature._row_spectrum(first, 12, method)
+    quadrature._row_spectrum(large, 40, method)
+    quadrature._row_spectrum(small, 5, method)
+    assert np.array_equal(quadrature._row_spectrum(first, 12, method), before)

@@ -259,3 +259,16 @@ def test_compact_j_parts_equal_the_dense_real_block_and_cover_its_non_zeros():
         np.testing.assert_array_equal(rebuilt, np.where(rebuilt != 0, dense, rebuilt))
         np.testing.assert_allclose(dense, rebuilt, rtol=0, atol=1e-15)
         assert sum(m.size for _, _, m in parts) <= ((2 * l + 1) ** 2 + 3) // 4 + l + 1  # about a quarter
+
+
+def test_batched_j_product_equals_the_band_by_band_dense_product(rng):
+    """J (and J^T) on all bands as batched products of padded parts equals the dense J_l of every band."""
+    from harness.sh.rotation import _j_blocks, _j_product
+
+    degree = 37  # parts of sizes 1..19: several padded sizes, each batch with parts of unequal size
+    x = rng.standard_normal((n_coefficients(degree), 3))
+    dense = _j_blocks(degree)
+    expected = np.concatenate([j @ x[l * l:(l + 1) ** 2] for l, j in enumerate(dense)])
+    expected_t = np.concatenate([j.T @ x[l * l:(l + 1) ** 2] for l, j in enumerate(dense)])
+    np.testing.assert_allclose(_j_product(x, degree), expected, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(_j_product(x, degree, transpose=True), expected_t, rtol=0, atol=1e-14)

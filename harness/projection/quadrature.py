@@ -27,7 +27,7 @@ map at degree 8: 3-5 ms against 26 ms for a full-map FFT):
   matrix product while that table fits in L2 cache (for L << W it does fewer
   operations than a full FFT of every row and runs as BLAS); above that
   (:data:`FFT_MIN_TABLE_BYTES`: about L > 32 at W = 4096, L > 64 at 2048) a
-  real FFT of every row (numpy's on every install: ducc0's differs in the last bits), whose bins 0..L get the same
+  real FFT of every row (ducc0's, a dependency: one implementation on every install), whose bins 0..L get the same
   exact weights ``h sinc^2(m/W) e^{-i m h/2}``. Rows go through in chunks of
   about :data:`CHUNK_ELEMENTS` values, so the float64, channel-major copy
   either needs is a small reused buffer (a 4096 x 2048 map never exists in
@@ -61,6 +61,7 @@ import contextlib
 import functools
 import math
 import os
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -396,15 +397,46 @@ def _fft_factors(width: int, degree: int) -> np.ndarray:
     return factors
 
 
-def _rfft_rows(rows: np.ndarray) -> np.ndarray:
-    """Real FFT of every row (R, W) float64 -> (R, W//2 + 1) complex128: numpy's, always.
+def _rfft_rows(rows: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Real FFT of every row (R, W) float64 into ``out`` (R, W//2 + 1) complex128: ducc0's, on one thread.
 
-    Not ducc0's even where it is installed: the two give different bits
-    (measured: up to 2e-14 apart on rows of 4096), and the exact projection
-    must give the same bytes on every install (issue 17). :func:`_row_spectrum`
-    calls numpy's rfft on chunks of rows, the chunks spread over threads.
+    ducc0 (a dependency, so every install gives the same bits: numpy's pocketfft
+    differs from it by up to 2e-14 on rows of 4096) is 2x faster than numpy's
+    rfft here (measured on this 2-core machine: 1536 rows of 1024, 7.1 against
+    15.2 ms). :func:`_row_spectrum` calls it on chunks of rows, the chunks
+    spread over threads; each row's numbers do not depend on the split.
     """
-    return np.fft.rfft(rows, axis=-1)
+    import ducc0
+
+    return ducc0.fft.r2c(rows, axes=(1,), out=out, nthreads=1)
+
+
+class _Scratch:
+    """Reused float64/complex128 work buffers of the row stage, one per concurrent chunk.
+
+    Fresh multi-megabyte buffers on every call cost their page faults on every
+    call (measured: the copy of a 256 x 512 RGB chunk took 1.4 ms into a fresh
+    buffer, 0.5 ms into a reused one); a buffer is taken for one chunk and
+    given back, so at most one per thread stays allocated.
+    """
+
+    _free: list = []
+    _lock = threading.Lock()
+
+    def __init__(self, reals: int, complexes: int):
+        self.reals, self.complexes = reals, complexes
+
+    def __enter__(self) -> tuple[np.ndarray, np.ndarray]:
+        with self._lock:
+            buffers = self._free.pop() if self._free else None
+        if buffers is None or buffers[0].size < self.reals or buffers[1].size < self.complexes:
+            buffers = (np.empty(self.reals), np.empty(self.complexes, np.complex128))
+        self._buffers = buffers
+        return buffers
+
+    def __exit__(self, *exc) -> None:
+        with self._lock:
+            self._free.append(self._buffers)
 
 
 FFT_THREAD_MIN_ELEMENTS = 1 << 19  # below this (512x256 RGB: 3.9e5 values) threads cost more than they save
@@ -457,18 +489,18 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
     if method == "fft":
         factors = _fft_factors(width, degree)
         parity_factors = [factors[mpar::2, None] for mpar in (0, 1)]
-        buffers = {}
+        bins = width // 2 + 1
 
         def rows_of(r0: int) -> None:  # one chunk of rows, start to end: copy, FFT, weights, class split
-            import threading
-
             r1 = min(height, r0 + rows)
-            own = buffers.setdefault(threading.get_ident(), np.empty((rows, channels, width)))
-            chunk = own[: r1 - r0]
-            chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
-            spectrum = np.fft.rfft(chunk.reshape(-1, width), axis=-1).reshape(r1 - r0, channels, -1)  # 2-D FFT
-            for mpar, block in enumerate(blocks):  # weights, class split and (m, C) order in one pass
-                np.multiply(spectrum[:, :, mpar:n:2].transpose(0, 2, 1), parity_factors[mpar], out=block[r0:r1])
+            count = (r1 - r0) * channels
+            with _Scratch(rows * channels * width, rows * channels * bins) as (reals, complexes):
+                chunk = reals[: count * width].reshape(r1 - r0, channels, width)
+                chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
+                spectrum = _rfft_rows(chunk.reshape(count, width), complexes[: count * bins].reshape(count, bins))
+                spectrum = spectrum.reshape(r1 - r0, channels, bins)
+                for mpar, block in enumerate(blocks):  # weights, class split and (m, C) order in one pass
+                    np.multiply(spectrum[:, :, mpar:n:2].transpose(0, 2, 1), parity_factors[mpar], out=block[r0:r1])
 
         starts = range(0, height, rows)
         workers = min(len(starts), _fft_workers(height * width * channels))
@@ -483,9 +515,10 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
         return out.view(np.float64)
     table = _row_table(width, degree)
     k = table.shape[1]
-    buffer = np.empty((rows, channels, width))
-    product = np.empty((rows * channels, k))
-    with _blas_threads(2.0 * height * channels * width * k):
+    with _blas_threads(2.0 * height * channels * width * k), _Scratch(rows * channels * width,
+                                                                         (rows * channels * k + 1) // 2) as buffers:
+        buffer = buffers[0][: rows * channels * width].reshape(rows, channels, width)
+        product = buffers[1].view(np.float64)[: rows * channels * k].reshape(rows * channels, k)
         for r0 in range(0, height, rows):
             r1 = min(height, r0 + rows)
             chunk = buffer[: r1 - r0]
