@@ -68,7 +68,7 @@ import numpy as np
 
 from ..conventions import n_coefficients, sh_index
 from ..sh.basis import recurrence_coefficients
-from ..sh.rotation import SHRotation
+from ..sh.rotation import SHRotation, _one_blas_thread
 
 # Local envmap frame -> the frame in which the map's (theta, phi) are the
 # usual spherical angles about +Z: P d = (-d_z, d_x, d_y).  det(P) = -1.
@@ -443,7 +443,7 @@ FFT_THREAD_MIN_ELEMENTS = 1 << 19  # below this (512x256 RGB: 3.9e5 values) thre
 
 
 def _fft_workers(n_elements: int) -> int:
-    """Threads for the FFT row stage: ``$SHBENCH_THREADS`` or the CPUs this process may use (1 for small maps)."""
+    """Threads for the row stage (FFT or DFT): ``$SHBENCH_THREADS`` or the CPUs this process may use (1 for small maps)."""
     if n_elements < FFT_THREAD_MIN_ELEMENTS:
         return 1
     value = os.environ.get("SHBENCH_THREADS", "")
@@ -485,7 +485,7 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
     out = np.empty((height, channels * n), dtype=np.complex128)
     blocks = [out[:, :channels * n0].reshape(height, n0, channels),
               out[:, channels * n0:].reshape(height, n1, channels)]
-    rows = max(1, min(height, CHUNK_ELEMENTS // max(1, width * channels)))
+    rows = _chunk_rows(height, width * channels)
     if method == "fft":
         factors = _fft_factors(width, degree)
         parity_factors = [factors[mpar::2, None] for mpar in (0, 1)]
@@ -501,35 +501,45 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
                 spectrum = spectrum.reshape(r1 - r0, channels, bins)
                 for mpar, block in enumerate(blocks):  # weights, class split and (m, C) order in one pass
                     np.multiply(spectrum[:, :, mpar:n:2].transpose(0, 2, 1), parity_factors[mpar], out=block[r0:r1])
+    else:
+        table = _row_table(width, degree)
+        k = table.shape[1]
 
-        starts = range(0, height, rows)
-        workers = min(len(starts), _fft_workers(height * width * channels))
-        if workers > 1:  # chunks write disjoint rows of out, and each row's numbers do not depend on the split
-            from concurrent.futures import ThreadPoolExecutor
+        def rows_of(r0: int) -> None:  # one chunk of rows: copy, DFT product, class split
+            r1 = min(height, r0 + rows)
+            count = (r1 - r0) * channels
+            with _Scratch(rows * channels * width, (rows * channels * k + 1) // 2) as (reals, complexes):
+                chunk = reals[: count * width].reshape(r1 - r0, channels, width)
+                chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
+                part = np.matmul(chunk.reshape(count, width), table,
+                                 out=complexes.view(np.float64)[: count * k].reshape(count, k))
+                part = part.reshape(r1 - r0, channels, k)
+                for mpar, block in enumerate(blocks):
+                    block[r0:r1].real = part[:, :, mpar:n:2].transpose(0, 2, 1)
+                    np.negative(part[:, :, n + mpar::2].transpose(0, 2, 1), out=block[r0:r1].imag)
 
-            with ThreadPoolExecutor(workers) as pool:
-                list(pool.map(rows_of, starts))
-        else:
+    starts = range(0, height, rows)
+    workers = min(len(starts), _fft_workers(height * width * channels))
+    if workers > 1:  # chunks write disjoint rows of out, and each row's numbers do not depend on the split
+        from concurrent.futures import ThreadPoolExecutor
+
+        with _one_blas_thread(), ThreadPoolExecutor(workers) as pool:  # the threads are the chunks'
+            list(pool.map(rows_of, starts))
+    else:
+        flops = 2.0 * height * channels * width * 2 * n if method == "dft" else 0.0
+        with _blas_threads(flops) if method == "dft" else contextlib.nullcontext():
             for r0 in starts:
                 rows_of(r0)
-        return out.view(np.float64)
-    table = _row_table(width, degree)
-    k = table.shape[1]
-    with _blas_threads(2.0 * height * channels * width * k), _Scratch(rows * channels * width,
-                                                                         (rows * channels * k + 1) // 2) as buffers:
-        buffer = buffers[0][: rows * channels * width].reshape(rows, channels, width)
-        product = buffers[1].view(np.float64)[: rows * channels * k].reshape(rows * channels, k)
-        for r0 in range(0, height, rows):
-            r1 = min(height, r0 + rows)
-            chunk = buffer[: r1 - r0]
-            chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
-            part = product[: (r1 - r0) * channels]
-            np.matmul(chunk.reshape(-1, width), table, out=part)
-            part = part.reshape(r1 - r0, channels, k)
-            for mpar, block in enumerate(blocks):
-                block[r0:r1].real = part[:, :, mpar:n:2].transpose(0, 2, 1)
-                np.negative(part[:, :, n + mpar::2].transpose(0, 2, 1), out=block[r0:r1].imag)
     return out.view(np.float64)
+
+
+def _chunk_rows(height: int, row_elements: int) -> int:
+    """Rows per chunk of the row stage: at most :data:`CHUNK_ELEMENTS` values, the chunks of one size
+    (a 512-row map at 3 x 1024 values a row: two chunks of 256, not 341 + 171, so two threads share
+    it evenly). A function of the map's shape alone: the split never depends on the thread count."""
+    most = max(1, min(height, CHUNK_ELEMENTS // max(1, row_elements)))
+    chunks = -(-height // most)
+    return -(-height // chunks)
 
 
 def _row_transform(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.ndarray:
