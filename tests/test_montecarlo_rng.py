@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from harness.envmap import Environment
 from harness.projection import montecarlo as mc
 
 
@@ -34,3 +35,30 @@ def test_block_split_leaves_the_default_in_place(variant):
     with mc._llvm_blocks(mc.BLOCK_LANES):
         assert get() == mc.BLOCK_LANES
     assert get() == before
+
+
+def test_sorted_key_search_gives_numpys_cells():
+    """The importance sampler searches its CDF with the keys sorted: the same cells as np.searchsorted,
+    ties, duplicates and both ends included."""
+    rng = np.random.default_rng(4)
+    prob = rng.random(5000) * (rng.random(5000) < 0.7)  # empty cells: runs of equal CDF values
+    cdf = np.cumsum(prob / prob.sum())
+    keys = np.concatenate([rng.random(20_000) * cdf[-1], cdf[rng.integers(0, cdf.size, 300)], [0.0, cdf[-1]]])
+    np.testing.assert_array_equal(mc._search_sorted_keys(cdf, keys),
+                                  np.searchsorted(cdf, keys, side="right"))
+
+
+def test_importance_table_is_the_maps_own():
+    """The cell table is kept per map content: two maps of one shape never share it, and a kept one
+    gives the directions of a fresh computation."""
+    rng = np.random.default_rng(8)
+    first, second = (Environment(rng.random((16, 32, 3)).astype(np.float32) ** 4, name=name) for name in "ab")
+    mc._CELL_TABLES.clear()
+    fresh = mc.sample_directions(first, "importance", 2000, 3)
+    kept = mc.sample_directions(first, "importance", 2000, 3)
+    other = mc.sample_directions(second, "importance", 2000, 3)
+    for a, b in zip(fresh, kept):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(fresh[1], other[1])
+    prob, *_ = mc._cell_distribution(second)
+    np.testing.assert_array_equal(prob, mc._compute_cell_distribution(second)[0])

@@ -109,8 +109,31 @@ def _sobol(n, rng):
     return _sphere_from_unit_square(u[:, 0], u[:, 1]), np.full(n, 1.0 / (4.0 * np.pi))
 
 
+_CELL_TABLES: dict = {}  # envmap content hash -> _cell_distribution(env): the last few maps
+CELL_TABLES_KEPT = 8
+
+
 def _cell_distribution(env: Environment):
-    """Cells between samples: probabilities, theta/phi bounds (local frame)."""
+    """Cells between samples: probabilities, theta/phi bounds (local frame), and the probabilities' CDF.
+
+    Computed once per map content (a 1024 x 512 map: ~50 ms of luminance, corner
+    means and cumulative sum that every importance projection of a sweep's
+    (sampler, seed) points repeated); the arrays are read-only.
+    """
+    key = env.content_hash()
+    table = _CELL_TABLES.get(key)
+    if table is None:
+        table = _compute_cell_distribution(env)
+        for array in table:
+            if isinstance(array, np.ndarray):
+                array.setflags(write=False)
+        while len(_CELL_TABLES) >= CELL_TABLES_KEPT:
+            _CELL_TABLES.pop(next(iter(_CELL_TABLES)))
+        _CELL_TABLES[key] = table
+    return table
+
+
+def _compute_cell_distribution(env: Environment):
     lum = cv.rec709_luminance(env.bitmap.astype(np.float64))
     lum = np.maximum(lum, 0.0)
     corners = 0.25 * (lum[:-1] + lum[1:] + np.roll(lum[:-1], -1, 1) + np.roll(lum[1:], -1, 1))
@@ -123,16 +146,16 @@ def _cell_distribution(env: Environment):
     if not np.isfinite(total) or total <= 0:
         weight = solid * np.ones((1, width))
         total = weight.sum()
-    return weight.ravel() / total, theta0, delta, solid
+    prob = weight.ravel() / total
+    return prob, theta0, delta, solid, np.cumsum(prob)
 
 
 def _importance(n, rng, env: Environment):
-    prob, theta0, delta, solid = _cell_distribution(env)
+    prob, theta0, delta, solid, cdf = _cell_distribution(env)
     width = env.width
     u = rng.random((n, 4))
     use_uniform = u[:, 0] < UNIFORM_MIX
-    cdf = np.cumsum(prob)
-    cell = np.minimum(np.searchsorted(cdf, u[:, 1] * cdf[-1], side="right"), prob.size - 1)
+    cell = np.minimum(_search_sorted_keys(cdf, u[:, 1] * cdf[-1]), prob.size - 1)
     row, col = np.divmod(cell, width)
     cos_lo, cos_hi = np.cos(theta0[row]), np.cos(theta0[row] + delta)
     cos_t = cos_lo + (cos_hi - cos_lo) * u[:, 2]
@@ -148,6 +171,15 @@ def _importance(n, rng, env: Environment):
     p_cells = prob.reshape(env.height - 1, width)[r, c] / solid[r, 0]
     pdf = UNIFORM_MIX / (4 * np.pi) + (1 - UNIFORM_MIX) * p_cells
     return local @ env.to_world.T, pdf
+
+
+def _search_sorted_keys(cdf: np.ndarray, keys: np.ndarray) -> np.ndarray:
+    """``np.searchsorted(cdf, keys, side="right")``, the same indices, with the keys searched in sorted order:
+    consecutive searches then reuse the cached part of the table (10^5 keys in 524k cells: 19 against 42 ms)."""
+    order = np.argsort(keys)
+    cells = np.empty(keys.shape, np.int64)
+    cells[order] = np.searchsorted(cdf, keys[order], side="right")
+    return cells
 
 
 def sample_directions(env: Environment, sampler: str, n: int, seed: int):
