@@ -7,7 +7,7 @@ each pixel in a fixed order (:func:`harness.render.groundtruth.render_pass`);
 these tests check that it traces Mitsuba's very samples, that repeated renders
 are byte-identical at a size that shows the race, and that every stage's
 output is the same bytes with 1 or 2 Dr.Jit threads, BLAS/OpenMP thread
-variables set or unset, and the optional extras (ducc0, sphericart,
+variables set or unset, and the optional extras (sphericart,
 threadpoolctl, dask) importable or not.
 """
 

@@ -1,6 +1,6 @@
 """Cross-install byte identity (issue 17): a cold sweep and a cold GT give the same bytes on two installs.
 
-Install 1 is this interpreter's (with the optional extras: ducc0, sphericart,
+Install 1 is this interpreter's (with the optional extras: sphericart,
 threadpoolctl, dask, ...), run with one Dr.Jit thread and the BLAS/OpenMP
 thread variables set to 1. Install 2 is a fresh virtual environment holding
 only shbench's required dependencies (the closure of ``[project]

@@ -18,8 +18,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-# The optional extras whose presence could change a code path (ducc0's FFT, threadpoolctl's BLAS limits, ...).
-EXTRAS = ("ducc0", "sphericart", "threadpoolctl", "polars", "dask", "distributed")
+# The optional extras whose presence could change a code path (threadpoolctl's BLAS limits, ...). ducc0 is
+# not one: the quadrature's row FFT is ducc0's on every install (a required dependency).
+EXTRAS = ("sphericart", "threadpoolctl", "polars", "dask", "distributed")
 THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "SHBENCH_THREADS")
 # A GT that shows the film's race today: sphere under city, 64^2, 256 spp (two halves of 128).
 RACE_RES, RACE_SPP = 64, 256
@@ -81,9 +82,10 @@ def probe() -> dict:
     gt = render_ground_truth(sphere, env, GroundTruthSettings(spp=RACE_SPP, variant="llvm_ad_rgb"), cache=False)
     gbuffer = build_gbuffer(sphere, subpixel=2)
     quadrature = project(env, 8, method="quadrature")
-    # 2048 x 1024: column weights on two threads, and at degree 32 the row transform where ducc0's
-    # presence moved the DFT/FFT switch (FFT_MIN_TABLE_BYTES_DUCC0_WIDE)
-    wide = project(_upsampled(load_environment("sunset"), 2), 32, method="quadrature")
+    # 2048 x 1024: the row stage's chunks on two threads, the DFT product at degree 32, ducc0's FFT at 64
+    wide_map = _upsampled(load_environment("sunset"), 2)
+    wide = project(wide_map, 32, method="quadrature")
+    wide_fft = project(wide_map, 64, method="quadrature")
     mc = {s: project(env, 8, method="mc", sampler=s, n_samples=20_000, seed=3) for s in ("uniform", "importance")}
     _, donut = _scene("donut", 24)
     donut_gbuffer = build_gbuffer(donut, subpixel=1)
@@ -100,7 +102,8 @@ def probe() -> dict:
         "gbuffer": _digest(gbuffer.normals, gbuffer.positions, gbuffer.albedo, gbuffer.hit_fraction,
                            gbuffer.view_directions),
         "quadrature": _digest(quadrature.values),
-        "quadrature_fft": _digest(wide.values),
+        "quadrature_wide": _digest(wide.values),
+        "quadrature_fft": _digest(wide_fft.values),
         "mc": {s: _digest(c.values) for s, c in mc.items()},
         "shading": _digest(shade_sh(gbuffer, quadrature)),
         "rotation": _digest(rotated),
