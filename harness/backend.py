@@ -7,6 +7,7 @@ is checked here before any kernel is built.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 
@@ -127,3 +128,27 @@ def array_types():
     else:
         import drjit.llvm.ad as m
     return m
+
+
+@functools.lru_cache(maxsize=1)
+def _blas_controller():
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:  # optional (the bench extra): then BLAS keeps its own threading
+        return None
+    return ThreadpoolController()  # inspecting the loaded libraries once (ms), not per call
+
+
+def one_blas_thread():
+    """Context: BLAS on one thread (with threadpoolctl, the ``bench`` extra), else as configured.
+
+    For products too small to gain from a second thread, and for Python
+    threads that each run their own products: on a shared 2-core machine a
+    second BLAS thread mostly waits for a descheduled helper (measured:
+    forming the SH rotation blocks of degree 128 took 3.8 s on two threads
+    under load, 0.45 s on one).
+    """
+    controller = _blas_controller()
+    if controller is None:
+        return contextlib.nullcontext()
+    return controller.limit(limits=1, user_api="blas")

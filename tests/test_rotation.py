@@ -18,7 +18,7 @@ from harness.conventions import n_coefficients, rotation_matrix
 from harness.envmap import load_environment, synthetic
 from harness.projection import project
 from harness.sh.basis import sh_basis
-from harness.sh.rotation import _one_blas_thread as one_blas_thread
+from harness.backend import one_blas_thread
 from harness.sh.rotation import band_matrices, full_matrix, rotate_coefficients
 
 # Rotating coefficients and rotating the quadrature's directions agree to

@@ -66,9 +66,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..backend import one_blas_thread
 from ..conventions import n_coefficients, sh_index
 from ..sh.basis import recurrence_coefficients
-from ..sh.rotation import SHRotation, _one_blas_thread
+from ..sh.rotation import SHRotation
 
 # Local envmap frame -> the frame in which the map's (theta, phi) are the
 # usual spherical angles about +Z: P d = (-d_z, d_x, d_y).  det(P) = -1.
@@ -93,21 +94,9 @@ SINGLE_THREAD_FLOPS = 3e8
 FFT_MIN_TABLE_BYTES = 2 << 20
 
 
-@functools.lru_cache(maxsize=1)
-def _blas_controller():
-    try:
-        from threadpoolctl import ThreadpoolController
-    except ImportError:  # optional (the bench extra): then BLAS keeps its own threading
-        return None
-    return ThreadpoolController()
-
-
 def _blas_threads(flops: float):
     """Context: one BLAS thread for small products (see SINGLE_THREAD_FLOPS)."""
-    controller = _blas_controller() if flops < SINGLE_THREAD_FLOPS else None
-    if controller is None:
-        return contextlib.nullcontext()
-    return controller.limit(limits=1, user_api="blas")
+    return one_blas_thread() if flops < SINGLE_THREAD_FLOPS else contextlib.nullcontext()
 
 
 def _gauss_points(height: int, degree: int) -> int:
@@ -523,7 +512,7 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
     if workers > 1:  # chunks write disjoint rows of out, and each row's numbers do not depend on the split
         from concurrent.futures import ThreadPoolExecutor
 
-        with _one_blas_thread(), ThreadPoolExecutor(workers) as pool:  # the threads are the chunks'
+        with one_blas_thread(), ThreadPoolExecutor(workers) as pool:  # the threads are the chunks'
             list(pool.map(rows_of, starts))
     else:
         flops = 2.0 * height * channels * width * 2 * n if method == "dft" else 0.0

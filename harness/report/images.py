@@ -9,7 +9,6 @@ import numpy as np
 
 from ..conventions import rec709_luminance
 from ..io_utils import atomic_path, write_bytes_atomic
-from ..metrics import tone_map
 
 ERROR_SCALE = 0.25  # heat-map full scale: |SH - GT| luminance = 25 % of the GT's mean covered luminance
 ERROR_COLORMAP = "inferno"

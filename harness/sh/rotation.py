@@ -67,7 +67,6 @@ block-diagonal product on the coefficients; the transfer is never recomputed
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
 import threading
@@ -75,6 +74,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..backend import one_blas_thread
 from ..conventions import degree_of, n_coefficients, rotation_matrix
 
 __all__ = ["SHRotation", "apply_band_matrices", "band_matrices", "full_matrix", "rotate_coefficients",
@@ -85,27 +85,6 @@ _J_STATE = {"d": np.ones((1, 1)), "degree": 0}  # Risbo's d^l(pi/2) for the last
 _J_LOCK = threading.Lock()
 
 
-@functools.lru_cache(maxsize=1)
-def _blas_controller():
-    try:
-        from threadpoolctl import ThreadpoolController
-    except ImportError:  # optional (the bench extra): then BLAS keeps its own threading
-        return None
-    return ThreadpoolController()  # inspecting the loaded libraries once (ms), not per call
-
-
-def _one_blas_thread():
-    """Context: BLAS on one thread (with threadpoolctl, the ``bench`` extra), else as configured.
-
-    The products here are (2l+1)^2 to (2l+1)^3 flops per band: on a shared
-    2-core machine a second BLAS thread mostly waits for a descheduled helper
-    (measured: forming the blocks of degree 128 took 3.8 s on two threads
-    under load, 0.45 s on one).
-    """
-    controller = _blas_controller()
-    if controller is None:
-        return contextlib.nullcontext()
-    return controller.limit(limits=1, user_api="blas")
 
 
 def _risbo_half_step_halfpi(d: np.ndarray, j: int, workspace=None, out=None) -> np.ndarray:
@@ -277,7 +256,7 @@ def _j_product(x: np.ndarray, degree: int, transpose: bool = False) -> np.ndarra
     padded = np.zeros((size + 1, channels))
     padded[:size] = x
     out = np.empty((size + 1, channels))
-    with _one_blas_thread():
+    with one_blas_thread():
         for stack, rows, cols in _j_batches(degree):
             if transpose:
                 out[cols] = np.matmul(stack.transpose(0, 2, 1), padded[rows])
@@ -434,7 +413,7 @@ class SHRotation:
             raise ValueError(f"degree must be >= 0, got {degree}")
         alpha, beta, gamma = self.angles
         out = []
-        with _one_blas_thread():
+        with one_blas_thread():
             for l, j in enumerate(_j_blocks(degree)):
                 left = _z_rows(j, l, alpha + 0.5 * math.pi)
                 right = _z_rows(_z_rows(j, l, 0.5 * math.pi - gamma).T, l, beta)
