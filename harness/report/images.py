@@ -2,40 +2,15 @@
 
 from __future__ import annotations
 
-import functools
 import io
 
 import numpy as np
 
 from ..conventions import rec709_luminance
-from ..io_utils import atomic_path, write_bytes_atomic
+from ..render.output import png_bytes, preview, to_uint8, write_exr, write_png  # noqa: F401 -- the images' writers
 
 ERROR_SCALE = 0.25  # heat-map full scale: |SH - GT| luminance = 25 % of the GT's mean covered luminance
 ERROR_COLORMAP = "inferno"
-
-
-def to_uint8(display) -> np.ndarray:
-    return (np.clip(display, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-
-
-def preview(image, exposure: float) -> np.ndarray:
-    """(H, W, 3) uint8 tone-mapped preview of a linear HDR image: ``to_uint8(tone_map(image, exposure))``.
-
-    Looked up in the 255 radiances where that display value steps (the tone
-    curve is increasing): a binary search instead of a power per pixel, twice
-    as fast (the sweep writes a preview per image).
-    """
-    x = np.asarray(image, dtype=np.float64) * exposure
-    return np.searchsorted(_preview_steps(), x.ravel(), side="right").astype(np.uint8).reshape(x.shape)
-
-
-@functools.lru_cache(maxsize=1)
-def _preview_steps() -> np.ndarray:
-    """(255,) the exposed radiances at which :func:`preview`'s value goes from v - 1 to v (v = 1..255):
-    :func:`harness.metrics.tone_map` inverted at ``(v - 0.5) / 255`` (sRGB decode, then Reinhard's inverse)."""
-    y = (np.arange(1, 256) - 0.5) / 255.0
-    linear = np.where(y <= 12.92 * 0.0031308, y / 12.92, ((y + 0.055) / 1.055) ** 2.4)
-    return linear / (1.0 - linear)
 
 
 def error_heatmap(reference, estimate, mask, scale: float | None = None) -> np.ndarray:
@@ -69,28 +44,6 @@ def colorbar_png(scale: float = ERROR_SCALE, width: int = 256, height: int = 40)
     fig.savefig(buf, format="png")
     plt.close(fig)
     return buf.getvalue()
-
-
-def png_bytes(pixels: np.ndarray) -> bytes:
-    from PIL import Image
-
-    buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(pixels)).save(buf, format="PNG", compress_level=6)
-    return buf.getvalue()
-
-
-def write_png(path, pixels: np.ndarray) -> None:
-    write_bytes_atomic(path, png_bytes(pixels))
-
-
-def write_exr(path, image: np.ndarray) -> None:
-    """Linear float32 RGB EXR (RLE: lossless, within 4 % of ZIP's size on renders, 1.8x faster), written atomically."""
-    import OpenEXR
-
-    data = np.ascontiguousarray(np.asarray(image, dtype=np.float32)[..., :3])
-    with atomic_path(path) as tmp:
-        OpenEXR.File({"compression": OpenEXR.RLE_COMPRESSION, "type": OpenEXR.scanlineimage},
-                     {"RGB": data}).write(str(tmp))
 
 
 MIN_TILE = 128  # tiles smaller than this are enlarged (nearest neighbour): report images are >= 128^2
