@@ -29,9 +29,12 @@ map at degree 8: 3-5 ms against 26 ms for a full-map FFT):
   (:data:`FFT_MIN_TABLE_BYTES`: about L > 32 at W = 4096, L > 64 at 2048) a
   real FFT of every row (ducc0's, a dependency: one implementation on every install), whose bins 0..L get the same
   exact weights ``h sinc^2(m/W) e^{-i m h/2}``. Rows go through in chunks of
-  about :data:`CHUNK_ELEMENTS` values, so the float64, channel-major copy
-  either needs is a small reused buffer (a 4096 x 2048 map never exists in
-  float64); small products run BLAS single-threaded (:data:`SINGLE_THREAD_FLOPS`).
+  at most :data:`CHUNK_ELEMENTS` values, all of one size (:func:`_chunk_rows`),
+  spread over threads for maps of :data:`FFT_THREAD_MIN_ELEMENTS` values or
+  more (each with one BLAS thread); the float64, channel-major copy either
+  needs is a reused buffer (:class:`_Scratch`: a 4096 x 2048 map never exists
+  in float64, and no call pays fresh page faults); a single-chunk map's small
+  products run BLAS single-threaded (:data:`SINGLE_THREAD_FLOPS`).
 * The column stage is cached per (H, L) (:class:`ColumnWeights`): the
   Fourier coefficients of every q_l^m sin^m sin (O(L^3), by a folded DCT of
   their samples at L + 2 angles; the same for every H) and the moment tables
@@ -49,7 +52,8 @@ map at degree 8: 3-5 ms against 26 ms for a full-map FFT):
 * The frame change is one :class:`~harness.sh.rotation.SHRotation` per
   ``to_world`` (cached), applied in factored form: O(L^3 C); for the
   identity ``to_world`` its Euler beta is exactly 90 deg, so one J product
-  per band (:meth:`~harness.sh.rotation.SHRotation.apply`).
+  (:meth:`~harness.sh.rotation.SHRotation.apply`), batched over the bands'
+  parts of equal padded size.
 
 Everything stays float64: the result is the exact integral to float64
 rounding (tests compare against an independent Gauss product rule at 1e-12).
