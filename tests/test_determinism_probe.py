@@ -82,9 +82,9 @@ def probe() -> dict:
     gt = render_ground_truth(sphere, env, GroundTruthSettings(spp=RACE_SPP, variant="llvm_ad_rgb"), cache=False)
     gbuffer = build_gbuffer(sphere, subpixel=2)
     quadrature = project(env, 8, method="quadrature")
-    # 2048 x 1024: the row stage's chunks on two threads, the DFT product at degree 32, ducc0's FFT at 64
+    # 2048 x 1024: the row stage's chunks on two threads, the DFT product at degree 16, ducc0's FFT at 64
     wide_map = _upsampled(load_environment("sunset"), 2)
-    wide = project(wide_map, 32, method="quadrature")
+    wide = project(wide_map, 16, method="quadrature")
     wide_fft = project(wide_map, 64, method="quadrature")
     mc = {s: project(env, 8, method="mc", sampler=s, n_samples=20_000, seed=3) for s in ("uniform", "importance")}
     _, donut = _scene("donut", 24)

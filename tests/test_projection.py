@@ -106,7 +106,7 @@ def test_projection_at_degree_128_is_the_exact_integral_of_a_band_limited_map(mo
 
     env, _ = synthetic.band_limited(24, seed=3, height=129, width=256)
     H, W = env.height, env.width
-    monkeypatch.setattr(quadrature, "FFT_MIN_TABLE_BYTES", 0 if rows == "fft" else 1 << 60)
+    monkeypatch.setattr(quadrature, "FFT_MIN_DEGREE", 0 if rows == "fft" else 1 << 30)
     assert quadrature._use_fft(W, 128) == (rows == "fft")
     fast = quadrature.project_latlong_polar(env.bitmap, 128)
     t, w = np.polynomial.legendre.leggauss(8)

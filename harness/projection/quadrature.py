@@ -24,9 +24,9 @@ map at degree 8: 3-5 ms against 26 ms for a full-map FFT):
 
 * The row transform is a direct DFT against a (W, 2 (L + 1)) table of
   ``h sinc^2 cos(m phi_i)`` / ``... sin`` (cached per (W, L)) as one float64
-  matrix product while that table fits in L2 cache (for L << W it does fewer
-  operations than a full FFT of every row and runs as BLAS); above that
-  (:data:`FFT_MIN_TABLE_BYTES`: about L > 32 at W = 4096, L > 64 at 2048) a
+  matrix product at low degree (for L << W it does fewer
+  operations than a full FFT of every row and runs as BLAS); from
+  :data:`FFT_MIN_DEGREE` (32, measured at W = 1024-4096) on, a
   real FFT of every row (ducc0's, a dependency: one implementation on every install), whose bins 0..L get the same
   exact weights ``h sinc^2(m/W) e^{-i m h/2}``. Rows go through in chunks of
   at most :data:`CHUNK_ELEMENTS` values, all of one size (:func:`_chunk_rows`),
@@ -90,12 +90,15 @@ CHUNK_ELEMENTS = 1 << 20
 # descheduled helper thread - measured 16 ms for 1024 x 512 at degree 8
 # against 5 ms on one thread - while the gain from a second thread is < 1 ms.
 SINGLE_THREAD_FLOPS = 3e8
-# The row transform switches from the direct DFT product to a real FFT once
-# the DFT table (W x 2 (L+1) float64) outgrows the 2 MiB of L2 cache: measured
-# on this 2-core Xeon (machine loaded; medians of 7 paired rounds, time
-# DFT / FFT): W = 1024: 0.6 at L64, 1.0 at L96; W = 2048: 0.8 at L32, 1.6 at
-# L48, 2.2 at L128; W = 4096: 0.9 at L24, 1.0 at L32, 1.2 at L48, 4.4 at L128.
-FFT_MIN_TABLE_BYTES = 2 << 20
+# The row transform switches from the direct DFT product to ducc0's real FFT
+# from this degree on, whatever the width: measured on this 2-core Xeon, quiet,
+# medians of 15 interleaved rounds of the row stage, time DFT / FFT:
+# W = 1024: 0.95 at L16, 1.21 at L32, 1.49 at L48, 1.73 at L64, 1.99 at L96;
+# W = 2048: 0.90 at L16, 0.97 at L24, 1.13 at L32, 1.51 at L48;
+# W = 4096: 0.69 at L8, 0.81 at L16, 1.02 at L24 (1.46 at L32 in the bench).
+# (The former rule, the DFT table outgrowing 2 MiB, kept the DFT to L127 at
+# W = 1024, up to 2x slower.)
+FFT_MIN_DEGREE = 32
 
 
 def _blas_threads(flops: float):
@@ -446,11 +449,11 @@ def _fft_workers(n_elements: int) -> int:
 
 
 def _use_fft(width: int, degree: int) -> bool:
-    """Whether the FFT beats the direct DFT product for rows of ``width`` at ``degree`` (FFT_MIN_TABLE_BYTES).
+    """Whether the FFT beats the direct DFT product for rows of ``width`` at ``degree`` (FFT_MIN_DEGREE).
 
     A function of (W, L) only, so the result's bits never depend on the machine or the extras.
     """
-    return 16 * width * (degree + 1) > FFT_MIN_TABLE_BYTES and degree <= width // 2
+    return FFT_MIN_DEGREE <= degree <= width // 2
 
 
 def _class_offsets(degree: int) -> tuple[int, int]:
