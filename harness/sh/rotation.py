@@ -85,8 +85,6 @@ _J_STATE = {"d": np.ones((1, 1)), "degree": 0}  # Risbo's d^l(pi/2) for the last
 _J_LOCK = threading.Lock()
 
 
-
-
 def _risbo_half_step_halfpi(d: np.ndarray, j: int, workspace=None, out=None) -> np.ndarray:
     """d^{j/2}(pi/2) (j+1, j+1) from d^{(j-1)/2}(pi/2) (j, j); index i = m + j/2 (rows and columns).
 
