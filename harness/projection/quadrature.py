@@ -486,34 +486,33 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
         factors = _fft_factors(width, degree)
         parity_factors = [factors[mpar::2, None] for mpar in (0, 1)]
         bins = width // 2 + 1
-        spare = rows * channels * bins  # complex values of a chunk's spectrum
-        blas = contextlib.nullcontext  # (a factory: threadpoolctl limits on construction)
 
-        def transform(chunk: np.ndarray, complexes: np.ndarray, r0: int, r1: int) -> None:  # FFT, weights, class split
-            spectrum = _rfft_rows(chunk, complexes[: chunk.shape[0] * bins].reshape(-1, bins))
-            spectrum = spectrum.reshape(r1 - r0, channels, bins)
-            for mpar, block in enumerate(blocks):  # weights, class split and (m, C) order in one pass
-                np.multiply(spectrum[:, :, mpar:n:2].transpose(0, 2, 1), parity_factors[mpar], out=block[r0:r1])
+        def rows_of(r0: int) -> None:  # one chunk of rows, start to end: copy, FFT, weights, class split
+            r1 = min(height, r0 + rows)
+            count = (r1 - r0) * channels
+            with _Scratch(rows * channels * width, rows * channels * bins) as (reals, complexes):
+                chunk = reals[: count * width].reshape(r1 - r0, channels, width)
+                chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
+                spectrum = _rfft_rows(chunk.reshape(count, width), complexes[: count * bins].reshape(count, bins))
+                spectrum = spectrum.reshape(r1 - r0, channels, bins)
+                for mpar, block in enumerate(blocks):  # weights, class split and (m, C) order in one pass
+                    np.multiply(spectrum[:, :, mpar:n:2].transpose(0, 2, 1), parity_factors[mpar], out=block[r0:r1])
     else:
         table = _row_table(width, degree)
         k = table.shape[1]
-        spare = (rows * channels * k + 1) // 2  # the product's float64 values, in the complex buffer
-        blas = functools.partial(_blas_threads, 2.0 * height * channels * width * k)
 
-        def transform(chunk: np.ndarray, complexes: np.ndarray, r0: int, r1: int) -> None:  # DFT product, class split
-            part = np.matmul(chunk, table, out=complexes.view(np.float64)[: chunk.shape[0] * k].reshape(-1, k))
-            part = part.reshape(r1 - r0, channels, k)
-            for mpar, block in enumerate(blocks):
-                block[r0:r1].real = part[:, :, mpar:n:2].transpose(0, 2, 1)
-                np.negative(part[:, :, n + mpar::2].transpose(0, 2, 1), out=block[r0:r1].imag)
-
-    def rows_of(r0: int) -> None:  # one chunk of rows, start to end: channel-major float64 copy, then the transform
-        r1 = min(height, r0 + rows)
-        count = (r1 - r0) * channels
-        with _Scratch(rows * channels * width, spare) as (reals, complexes):
-            chunk = reals[: count * width].reshape(r1 - r0, channels, width)
-            chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)
-            transform(chunk.reshape(count, width), complexes, r0, r1)
+        def rows_of(r0: int) -> None:  # one chunk of rows: copy, DFT product, class split
+            r1 = min(height, r0 + rows)
+            count = (r1 - r0) * channels
+            with _Scratch(rows * channels * width, (rows * channels * k + 1) // 2) as (reals, complexes):
+                chunk = reals[: count * width].reshape(r1 - r0, channels, width)
+                chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
+                part = np.matmul(chunk.reshape(count, width), table,
+                                 out=complexes.view(np.float64)[: count * k].reshape(count, k))
+                part = part.reshape(r1 - r0, channels, k)
+                for mpar, block in enumerate(blocks):
+                    block[r0:r1].real = part[:, :, mpar:n:2].transpose(0, 2, 1)
+                    np.negative(part[:, :, n + mpar::2].transpose(0, 2, 1), out=block[r0:r1].imag)
 
     starts = range(0, height, rows)
     workers = min(len(starts), _fft_workers(height * width * channels))
@@ -523,7 +522,8 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
         with one_blas_thread(), ThreadPoolExecutor(workers) as pool:  # the threads are the chunks'
             list(pool.map(rows_of, starts))
     else:
-        with blas():
+        flops = 2.0 * height * channels * width * 2 * n if method == "dft" else 0.0
+        with _blas_threads(flops) if method == "dft" else contextlib.nullcontext():
             for r0 in starts:
                 rows_of(r0)
     return out.view(np.float64)
