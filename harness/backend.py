@@ -11,6 +11,8 @@ import contextlib
 import functools
 import os
 
+import numpy as np
+
 from .errors import UserError
 
 MIN_LLVM = (17, 0, 0)
@@ -152,3 +154,28 @@ def one_blas_thread():
     if controller is None:
         return contextlib.nullcontext()
     return controller.limit(limits=1, user_api="blas")
+
+
+def aligned_empty(shape, dtype, alignment: int = 64) -> np.ndarray:
+    """An uninitialised C-contiguous array whose data starts on an ``alignment``-byte boundary."""
+    size = int(np.prod(shape))
+    itemsize = np.dtype(dtype).itemsize
+    raw = np.empty(size + alignment // itemsize, dtype=dtype)
+    offset = (-raw.ctypes.data % alignment) // itemsize
+    return raw[offset:offset + size].reshape(shape)
+
+
+def aligned(values, dtype, alignment: int = 64) -> np.ndarray:
+    """``values`` as a C-contiguous, ``alignment``-byte aligned array (copied unless it already is).
+
+    Dr.Jit maps numpy memory without copying and specialises kernels on whether
+    it is aligned: unaligned inputs compile a second kernel (0.3-0.8 s each for
+    the exact reference's, on every map whose tables happened to land
+    elsewhere) and record a second frozen function.
+    """
+    values = np.asarray(values)
+    if (values.dtype == dtype and values.flags.c_contiguous and values.ctypes.data % alignment == 0):
+        return values
+    out = aligned_empty(values.shape, dtype, alignment)
+    out[...] = values
+    return out

@@ -24,6 +24,7 @@ from harness.render import GroundTruthSettings, build_gbuffer, render_ground_tru
 from harness.render.bruteforce import bruteforce_irradiance, texel_quadrature
 from harness.render.reference import (
     TARGET_ACCURACY,
+    band_subdivisions,
     continuous_pixels,
     exact_irradiance,
     locality_order,
@@ -256,3 +257,27 @@ def test_same_bytes_on_one_and_two_threads_with_the_segments_split_over_lanes():
     assert np.array_equal(out[0], out[1])
     whole = exact_irradiance(env, n[:1])  # 1 normal: 64 parts; the same value as in the batch
     assert np.allclose(whole, out[0][:1], rtol=1e-13)
+
+
+def test_maps_of_one_size_share_one_compiled_kernel():
+    """Another map of the same size (other theta cells, other tables) replays the compiled kernel.
+
+    The cell count and the numpy inputs' alignment once entered the kernel:
+    every bundled map compiled its own (0.3-0.8 s each, cold).
+    """
+    import drjit as dr
+
+    sun = synthetic.sun_disc(height=32)
+    sky = synthetic.gradient_sky(height=32)
+    assert band_subdivisions(sun.bitmap).sum() != band_subdivisions(sky.bitmap).sum()
+    n = _normals(50, seed=11)
+    exact_irradiance(sun, n)
+    flag = dr.flag(dr.JitFlag.KernelHistory)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()
+        exact_irradiance(sky, n)
+        launched = [k for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT]
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, flag)
+    assert launched and all(k["cache_hit"] for k in launched)

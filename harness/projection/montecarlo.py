@@ -203,7 +203,7 @@ def _unit_square(sampler: str, n: int, rng):
     give the same samples.
     """
     if sampler == "uniform":
-        out = _aligned_empty((n, 2), np.float64)
+        out = backend.aligned_empty((n, 2), np.float64)
         _fill_uniform(rng, out)  # the same stream as rng.random((n, 2)), straight into aligned memory
         return out
     if sampler == "stratified":
@@ -256,29 +256,6 @@ def _fill_uniform(rng, out: np.ndarray) -> None:
     rng.bit_generator.advance(flat.size - bounds[1])
 
 
-def _aligned_empty(shape, dtype, alignment: int = 64) -> np.ndarray:
-    """An uninitialised C-contiguous array whose data starts on an ``alignment``-byte boundary."""
-    size = int(np.prod(shape))
-    itemsize = np.dtype(dtype).itemsize
-    raw = np.empty(size + alignment // itemsize, dtype=dtype)
-    offset = (-raw.ctypes.data % alignment) // itemsize
-    return raw[offset:offset + size].reshape(shape)
-
-
-def _aligned(values, dtype, alignment: int = 64) -> np.ndarray:
-    """``values`` as a C-contiguous, ``alignment``-byte aligned array (copied unless it already is).
-
-    Dr.Jit maps numpy memory without copying and specialises kernels on whether
-    it is aligned; always-aligned inputs keep the frozen kernel to one recording.
-    """
-    values = np.asarray(values)
-    if (values.dtype == dtype and values.flags.c_contiguous and values.ctypes.data % alignment == 0):
-        return values
-    out = _aligned_empty(values.shape, dtype, alignment)
-    out[...] = values
-    return out
-
-
 _ENVIRONMENT_ARRAYS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
@@ -292,11 +269,11 @@ def _environment_arrays(m, env: Environment):
     """
     per_env = _ENVIRONMENT_ARRAYS.setdefault(env, {})
     if m.__name__ not in per_env:
-        rgba = _aligned_empty((env.height * env.width, 4), np.float32)
+        rgba = backend.aligned_empty((env.height * env.width, 4), np.float32)
         rgba[:, :3] = env.bitmap.reshape(-1, 3)
         rgba[:, 3] = 0.0
         data = m.Float(rgba.reshape(-1))
-        rotation = m.Float(_aligned(env.to_world.T.ravel(), np.float32))  # world -> local
+        rotation = m.Float(backend.aligned(env.to_world.T.ravel(), np.float32))  # world -> local
         per_env[m.__name__] = (data, rotation)
     return per_env[m.__name__]
 
@@ -443,17 +420,17 @@ def _segment_sums(env, degree, starts, ends, *, unit_square=None, directions=Non
 
     m = backend.array_types()
     starts = np.asarray(starts, dtype=np.uint32)
-    k0 = m.UInt32(_aligned(starts, np.uint32))
-    end = m.UInt32(_aligned(np.asarray(ends, dtype=np.uint32), np.uint32))
+    k0 = m.UInt32(backend.aligned(starts, np.uint32))
+    end = m.UInt32(backend.aligned(np.asarray(ends, dtype=np.uint32), np.uint32))
     if unit_square is not None:
         u = np.asarray(unit_square, dtype=np.float64)
         kind = "sphere"
-        samples = (m.Float64(_aligned(u, np.float64).reshape(-1)),)  # read in place
+        samples = (m.Float64(backend.aligned(u, np.float64).reshape(-1)),)  # read in place
     else:
         kind = "directions"
         d = np.asarray(directions, dtype=np.float32)
         inv_pdf = (1.0 / np.asarray(pdf, dtype=np.float64)).astype(np.float32)
-        samples = tuple(m.Float(_aligned(c, np.float32)) for c in (d[:, 0], d[:, 1], d[:, 2], inv_pdf))
+        samples = tuple(m.Float(backend.aligned(c, np.float32)) for c in (d[:, 0], d[:, 1], d[:, 2], inv_pdf))
     data, rotation = _environment_arrays(m, env)
     zero = dr.opaque(m.Float, 0.0, len(starts))  # opaque: a literal's width would be recorded
     with _llvm_blocks(BLOCK_LANES):

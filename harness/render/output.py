@@ -57,11 +57,15 @@ def _preview_steps() -> np.ndarray:
 
 
 def png_bytes(pixels: np.ndarray) -> bytes:
-    """PNG (zlib level 6) of (H, W, 3) uint8 pixels."""
+    """PNG of (H, W, 3) uint8 pixels, zlib level 1.
+
+    Level 1 against 6 on 300 of the default sweep's 128^2 previews: 1.4 against
+    3.1 ms a file, for 6.8 against 5.9 KB (a sweep writes ~1,600 of them).
+    """
     from PIL import Image
 
     buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(pixels, dtype=np.uint8)).save(buf, format="PNG", compress_level=6)
+    Image.fromarray(np.ascontiguousarray(pixels, dtype=np.uint8)).save(buf, format="PNG", compress_level=1)
     return buf.getvalue()
 
 

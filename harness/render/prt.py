@@ -294,6 +294,41 @@ def _spawn_rays(fields, index: np.ndarray, u: np.ndarray):
     return si.spawn_ray(d), d, active  # spawn_ray: origin offset along the geometric normal, as Mitsuba's
 
 
+def _escape_basis(d, esc: np.ndarray, degree: int) -> np.ndarray:
+    """The SH basis (K, E) float32 at the evaluated directions ``d`` (Array3f) of the escaped lanes ``esc``.
+
+    Only the escaped directions are compacted and evaluated, and each term is
+    one contiguous row: the basis at every lane of the wavefront, indexed and
+    transposed in numpy, took 10.6 of the torus knot's 32 s (128^2, L8).
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    from ..sh.basis import sh_basis_dr
+
+    compact = mi.Vector3f(*(mi.Float(backend.aligned(c.numpy()[esc], np.float32)) for c in (d.x, d.y, d.z)))
+    terms = sh_basis_dr(compact, degree)
+    dr.eval(*terms)
+    return np.stack([t.numpy() for t in terms])
+
+
+def _owner_sums(owner: np.ndarray, weight: np.ndarray, n: int):
+    """Sparse (3 n, E) matrix: row ``c n + o`` holds the channel-c weights (E, 3) of the paths of sample o.
+
+    ``owner`` (E,) must be non-decreasing (paths stay in their samples' order),
+    so the matrix is built in CSR form directly (a COO build sorted 0.3 s per
+    400k paths).
+    """
+    from scipy import sparse
+
+    count = weight.shape[0]
+    assert not np.any(owner[1:] < owner[:-1]), "paths out of their samples' order"
+    indptr = np.zeros(3 * n + 1, np.int64)
+    indptr[1:] = np.cumsum(np.tile(np.bincount(owner, minlength=n), 3))
+    indices = np.tile(np.arange(count, dtype=np.int32), 3)
+    return sparse.csr_matrix((np.ascontiguousarray(weight.T).ravel(), indices, indptr), shape=(3 * n, count))
+
+
 def _trace_half(scene, camera, sample_ids: np.ndarray, rays: int, bounces: int, degree: int,
                 rng_first, rng_paths, split: int) -> np.ndarray:
     """Transfer (n, K, 3) float32 of ``sample_ids`` from ``rays`` paths each.
@@ -303,9 +338,6 @@ def _trace_half(scene, camera, sample_ids: np.ndarray, rays: int, bounces: int, 
     path splits into ``split`` stratified continuations of weight 1/split.
     """
     import drjit as dr
-    from scipy import sparse
-
-    from ..sh.basis import sh_basis_dr
 
     fields, lit0, albedo0 = camera
     n = sample_ids.shape[0]
@@ -327,16 +359,11 @@ def _trace_half(scene, camera, sample_ids: np.ndarray, rays: int, bounces: int, 
             hit = scene.ray_intersect(ray, active)
             escaped = active & ~hit.is_valid()
             fields, lit, albedo = _vertices(hit, active)
-        terms = sh_basis_dr(d, degree)
-        dr.eval(escaped, *terms)
+        dr.eval(escaped, d)
         size = owner.size
-        esc = np.flatnonzero(np.array(escaped, dtype=bool)[:size])
+        esc = np.flatnonzero(escaped.numpy()[:size])
         if esc.size:
-            basis = np.ascontiguousarray(np.stack([np.asarray(t, dtype=np.float32)[esc] for t in terms]).T)
-            rows = (owner[esc][None, :] + n * np.arange(3)[:, None]).ravel()  # (escapes, K) rows; channel-major 3n
-            gather = sparse.csr_matrix((w[esc].T.ravel(), (rows, np.tile(np.arange(esc.size), 3))),
-                                       shape=(3 * n, esc.size))
-            out += (gather @ basis).reshape(3, n, k_coeffs)
+            out += (_owner_sums(owner[esc], w[esc], n) @ _escape_basis(d, esc, degree).T).reshape(3, n, k_coeffs)
         if bounces == 0 or bounce == bounces or bounce >= MAX_BOUNCES:
             break
         bounce += 1

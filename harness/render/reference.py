@@ -302,8 +302,8 @@ def _kernel_chunk(m, tables, n_local: np.ndarray, height: int, width: int, nodes
     # its threads (one block of lanes runs on one thread); the parts are summed in numpy, in order
     count = n_local.shape[0]
     parts = _lane_parts(count)
-    nx, ny, nz = (F(np.ascontiguousarray(np.tile(n_local[:, k], parts))) for k in range(3))
-    part = m.Int32(np.repeat(np.arange(parts, dtype=np.int32), count))
+    nx, ny, nz = (F(backend.aligned(np.tile(n_local[:, k], parts), np.float64)) for k in range(3))
+    part = m.Int32(backend.aligned(np.repeat(np.arange(parts, dtype=np.int32), count), np.int32))
     A = dr.sqrt(dr.maximum(nx * nx + nz * nz, 0.0))
     safe = A > 1e-300
     cos_phi0 = dr.select(safe, -nz / dr.select(safe, A, F(1.0)), F(1.0))
@@ -314,9 +314,9 @@ def _kernel_chunk(m, tables, n_local: np.ndarray, height: int, width: int, nodes
     t2 = math.pi - t1
     # theta grid: band j cut into sub_j equal cells (coarse maps, bright rows: see band_subdivisions)
     start_np, edges_np = _theta_cells(height, sub)
-    cells = int(edges_np.shape[0]) - 1
-    cell_start = m.Int32(start_np)
-    edges = F(edges_np)
+    cells = dr.opaque(m.Int32, int(edges_np.shape[0]) - 1)  # not a literal: one kernel for every map of this size
+    cell_start = m.Int32(backend.aligned(start_np, np.int32))
+    edges = F(backend.aligned(edges_np, np.float64))
 
     def cell_of(theta):
         band = m.Int32(dr.clip(dr.floor(theta / delta), 0, height - 2))
@@ -517,7 +517,9 @@ def lit_band_prefix(totals: np.ndarray) -> np.ndarray:
 
 
 _TABLES: dict = {}
-_TABLES_KEEP = 2  # device tables of the last few maps (63 MB each at 1024 x 512)
+# device tables of the last few maps (63 MB each at 1024 x 512, 0.5-0.65 s to build): the default
+# sweep's five, whose convex groups come scene by scene (with 2 kept, 15 builds instead of 5)
+_TABLES_KEEP = 5
 
 
 def _device_tables(m, env):
