@@ -165,8 +165,8 @@ def aligned_empty(shape, dtype, alignment: int = 64) -> np.ndarray:
     return raw[offset:offset + size].reshape(shape)
 
 
-def aligned(values, dtype, alignment: int = 64) -> np.ndarray:
-    """``values`` as a C-contiguous, ``alignment``-byte aligned array (copied unless it already is).
+def aligned(values, dtype=None, alignment: int = 64) -> np.ndarray:
+    """``values`` as a C-contiguous, ``alignment``-byte aligned array of ``dtype`` (its own if None), copied unless it already is.
 
     Dr.Jit maps numpy memory without copying and specialises kernels on whether
     it is aligned: unaligned inputs compile a second kernel (0.3-0.8 s each for
@@ -174,6 +174,7 @@ def aligned(values, dtype, alignment: int = 64) -> np.ndarray:
     elsewhere) and record a second frozen function.
     """
     values = np.asarray(values)
+    dtype = values.dtype if dtype is None else np.dtype(dtype)
     if (values.dtype == dtype and values.flags.c_contiguous and values.ctypes.data % alignment == 0):
         return values
     out = aligned_empty(values.shape, dtype, alignment)

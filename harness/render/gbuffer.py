@@ -79,14 +79,14 @@ class GBuffer:
         if "normals" not in self._device:
             m = backend.array_types()
             flat = self.normals.reshape(-1, 3)
-            self._device["normals"] = m.Array3f(np.ascontiguousarray(flat.T))
+            self._device["normals"] = m.Array3f(backend.aligned(flat.T))
         return self._device["normals"]
 
     def albedo_dr(self):
         """Albedo as a Dr.Jit ``Array3f`` of width M S."""
         if "albedo" not in self._device:
             m = backend.array_types()
-            self._device["albedo"] = m.Array3f(np.ascontiguousarray(self.albedo.reshape(-1, 3).T))
+            self._device["albedo"] = m.Array3f(backend.aligned(self.albedo.reshape(-1, 3).T))
         return self._device["albedo"]
 
 

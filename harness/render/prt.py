@@ -280,9 +280,9 @@ def _spawn_rays(fields, index: np.ndarray, u: np.ndarray):
 
     n = index.shape[0]
     size = _wavefront_size(n)
-    padded = np.zeros(size, np.uint32)
+    padded = backend.aligned(np.zeros(size, np.uint32), np.uint32)  # aligned: see backend.aligned
     padded[:n] = index
-    uu = np.zeros((2, size), np.float32)
+    uu = backend.aligned(np.zeros((2, size), np.float32), np.float32)
     uu[:, :n] = u.T
     idx = mi.UInt32(padded)
     g = {k: dr.gather(type(v), v, idx) for k, v in fields.items()}
@@ -290,7 +290,7 @@ def _spawn_rays(fields, index: np.ndarray, u: np.ndarray):
     si.p, si.n = g["p"], g["n"]
     si.sh_frame = mi.Frame3f(g["s"], g["t"], g["ns"])
     d = si.sh_frame.to_world(mi.warp.square_to_cosine_hemisphere(mi.Point2f(uu)))
-    active = mi.Bool(np.arange(size) < n)
+    active = mi.Bool(backend.aligned(np.arange(size) < n, np.bool_))
     return si.spawn_ray(d), d, active  # spawn_ray: origin offset along the geometric normal, as Mitsuba's
 
 

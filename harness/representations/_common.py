@@ -108,7 +108,7 @@ def float_buffer(values) -> object:
     from .. import backend
 
     m = backend.array_types()
-    return m.Float(np.ascontiguousarray(np.asarray(values, dtype=np.float32).ravel()))
+    return m.Float(backend.aligned(np.asarray(values).ravel(), np.float32))
 
 
 def gather(buffer, index: int):

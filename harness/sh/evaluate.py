@@ -38,7 +38,7 @@ def _as_array3f(m, directions):
     if isinstance(directions, m.Array3f):
         return directions
     d = np.asarray(directions, dtype=np.float32).reshape(-1, 3)
-    rows = np.ascontiguousarray(d.T)
+    rows = backend.aligned(d.T)
     return m.Array3f(m.Float(rows[0]), m.Float(rows[1]), m.Float(rows[2]))
 
 
@@ -46,7 +46,7 @@ def _interleaved_components(m, directions):
     """x, y, z of (N, 3) directions read in place from one flat Float (no copy)."""
     import drjit as dr
 
-    d = np.ascontiguousarray(np.asarray(directions, dtype=np.float32).reshape(-1, 3))
+    d = backend.aligned(np.asarray(directions).reshape(-1, 3), np.float32)
     if d.shape[0] == 0:
         return [None] * 3, 0
     flat = m.Float(d.reshape(-1))  # zero-copy view of a float32 C-ordered buffer
@@ -67,7 +67,7 @@ def _coefficient_array(m, coefficients, scale):
         raise ValueError(f"coefficients must have shape (K,) or (K, C), got {c.shape}")
     degree = degree_of(c.shape[0])
     c = c * scale(degree)[:, None]
-    return degree, c.shape[1], m.Float(np.ascontiguousarray(c.astype(np.float32).ravel()))
+    return degree, c.shape[1], m.Float(backend.aligned(c.ravel(), np.float32))
 
 
 def _weighted_sum(m, x, y, z, degree: int, n_channels: int, flat) -> list:
@@ -161,7 +161,7 @@ def shade_lambertian_dr(normals, coefficients, albedo):
         raise ValueError(f"coefficients must be RGB, shape (K, 3), got {len(e)} channels")
     if not isinstance(albedo, m.Array3f):
         rgb = np.asarray(albedo, dtype=np.float32).reshape(3)
-        values = m.Float(np.ascontiguousarray(rgb))
+        values = m.Float(backend.aligned(rgb))
         albedo = m.Array3f(*(dr.gather(m.Float, values, k) for k in range(3)))
     inv_pi = 1.0 / math.pi
     return m.Array3f(e[0] * albedo.x * inv_pi, e[1] * albedo.y * inv_pi, e[2] * albedo.z * inv_pi)
