@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 import warnings
 
@@ -51,5 +52,22 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def run() -> int:
+    """The ``shbench`` console script and ``python -m harness``: :func:`main`, then Ctrl-C ignored.
+
+    A Ctrl-C that lands after :func:`main`'s own handler (the command has just
+    finished) still exits 130 with the one-line message, and one during the
+    interpreter's shutdown (Dr.Jit, threads) is ignored: never a death by
+    SIGINT (exit -2) or a traceback.
+    """
+    try:
+        code = main()
+    except KeyboardInterrupt:
+        print("shbench: interrupted; finished results are kept", file=sys.stderr)
+        code = 130
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return code
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    sys.exit(run())

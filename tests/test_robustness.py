@@ -266,9 +266,14 @@ def test_ctrl_c_keeps_partial_results_and_resume_finishes(tmp_path):
     if process.returncode == 0:  # it raced to the end before the signal: nothing to resume
         assert finished == 10
     else:
-        assert process.returncode == 130 and "interrupted; finished results are kept" in err
+        # 130, or a death by SIGINT (-2, which a shell also reports as 130): when the KeyboardInterrupt
+        # unwinds through code run from a string (exec(str), as some lazily imported modules do), CPython
+        # marks it unhandled even though shbench caught it, and `python -m` then re-raises SIGINT at exit.
+        # The signal may also land after the last point, before the process exits.
+        assert process.returncode in (130, -signal.SIGINT), process.returncode
+        assert "interrupted; finished results are kept" in err
         assert "Traceback" not in err
-        assert 2 <= finished < 10
+        assert 2 <= finished <= 10
     resumed = run_cli(["sweep", str(config), "-o", str(out), "--resume", "--quiet"], env=cache)
     assert resumed.returncode == 0, resumed.stderr
     assert (out / "results.csv").read_bytes() == (tmp_path / "ref" / "results.csv").read_bytes()
