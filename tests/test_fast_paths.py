@@ -332,3 +332,17 @@ def test_reused_row_buffers_do_not_carry_over_between_maps(rng, monkeypatch, met
     quadrature._row_spectrum(large, 40, method)
     quadrature._row_spectrum(small, 5, method)
     assert np.array_equal(quadrature._row_spectrum(first, 12, method), before)
+
+
+def test_aligned_copies_only_when_needed_and_keeps_values():
+    from harness import backend
+
+    raw = np.arange(37, dtype=np.float64)
+    a = backend.aligned(raw[1:], np.float32)  # offset and other dtype: a copy
+    assert a.ctypes.data % 64 == 0 and a.dtype == np.float32 and a.flags.c_contiguous
+    assert np.array_equal(a, raw[1:].astype(np.float32))
+    assert backend.aligned(a, np.float32) is a and backend.aligned(a) is a  # already aligned: as is
+    t = backend.aligned(np.arange(12, dtype=np.int32).reshape(3, 4).T)  # own dtype, transposed
+    assert t.dtype == np.int32 and t.flags.c_contiguous and t.ctypes.data % 64 == 0 and t[1, 2] == 9
+    e = backend.aligned_empty((5, 3), np.uint32)
+    assert e.shape == (5, 3) and e.ctypes.data % 64 == 0

@@ -285,3 +285,23 @@ def test_transfer_shades_batches_and_truncates(rng):
         t.shade(np.zeros((16, 3)))
     with pytest.raises(ValueError, match="kind must be one of"):
         Transfer(m, "ambient")
+
+
+def test_path_weights_sum_per_sample_like_a_dense_product():
+    """The sparse (3n, E) path-to-sample matrix: its product with the escape basis is each sample's weighted sum."""
+    from harness.render.prt import _owner_sums
+
+    rng = np.random.default_rng(4)
+    n, count, k = 7, 200, 9
+    owner = np.sort(rng.integers(0, n, count))
+    owner[owner == 3] = 2  # a sample without escaped paths
+    weight = rng.random((count, 3)).astype(np.float32)
+    basis = rng.standard_normal((k, count)).astype(np.float32)
+    got = (_owner_sums(owner, weight, n) @ basis.T).reshape(3, n, k)
+    want = np.zeros((3, n, k))
+    for e in range(count):
+        want[:, owner[e], :] += weight[e][:, None] * basis[:, e][None, :]
+    assert np.allclose(got, want, rtol=1e-5, atol=1e-5)
+    assert not got[:, 3].any()
+    with pytest.raises(AssertionError):
+        _owner_sums(owner[::-1].copy(), weight, n)
