@@ -298,8 +298,9 @@ def _escape_basis(d, esc: np.ndarray, degree: int) -> np.ndarray:
     """The SH basis (K, E) float32 at the evaluated directions ``d`` (Array3f) of the escaped lanes ``esc``.
 
     Only the escaped directions are compacted and evaluated, and each term is
-    one contiguous row: the basis at every lane of the wavefront, indexed and
-    transposed in numpy, took 10.6 of the torus knot's 32 s (128^2, L8).
+    one contiguous row (no basis for the lanes that hit the scene or pad the
+    wavefront, no transposed copy; the same float32 values as evaluating it on
+    the whole wavefront).
     """
     import drjit as dr
     import mitsuba as mi
