@@ -15,6 +15,7 @@ import warnings
 
 from .errors import UserError
 
+INTERRUPTED = "interrupted; finished results are kept"
 COMMANDS = ("project", "envmaps", "render", "sweep", "report", "compare", "bench", "gate", "representations", "scaleout")
 
 
@@ -48,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"shbench {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"shbench {args.command}: interrupted; finished results are kept", file=sys.stderr)
+        print(f"shbench {args.command}: {INTERRUPTED}", file=sys.stderr)
         return 130
 
 
@@ -63,7 +64,7 @@ def run() -> int:
     try:
         code = main()
     except KeyboardInterrupt:
-        print("shbench: interrupted; finished results are kept", file=sys.stderr)
+        print(f"shbench: {INTERRUPTED}", file=sys.stderr)
         code = 130
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     return code

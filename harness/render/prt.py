@@ -280,10 +280,10 @@ def _spawn_rays(fields, index: np.ndarray, u: np.ndarray):
 
     n = index.shape[0]
     size = _wavefront_size(n)
-    padded = backend.aligned(np.zeros(size, np.uint32), np.uint32)  # aligned: see backend.aligned
-    padded[:n] = index
-    uu = backend.aligned(np.zeros((2, size), np.float32), np.float32)
-    uu[:, :n] = u.T
+    padded = backend.aligned_empty(size, np.uint32)  # aligned: see backend.aligned
+    padded[:n], padded[n:] = index, 0
+    uu = backend.aligned_empty((2, size), np.float32)
+    uu[:, :n], uu[:, n:] = u.T, 0.0
     idx = mi.UInt32(padded)
     g = {k: dr.gather(type(v), v, idx) for k, v in fields.items()}
     si = dr.zeros(mi.SurfaceInteraction3f, size)

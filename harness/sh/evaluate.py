@@ -43,7 +43,7 @@ def _as_array3f(m, directions):
 
 
 def _interleaved_components(m, directions):
-    """x, y, z of (N, 3) directions read in place from one flat Float (no copy)."""
+    """x, y, z of (N, 3) directions read in place from one flat Float (no copy if already aligned float32)."""
     import drjit as dr
 
     d = backend.aligned(np.asarray(directions).reshape(-1, 3), np.float32)
