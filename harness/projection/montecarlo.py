@@ -47,6 +47,16 @@ of float64 ones (each float64 sum is two registers, a conversion and twice
 the spill traffic). Hence float32 segment sums. Reordering the body
 coefficient-major (each sum touched once per iteration), Dr.Jit local
 memory for the sums, and 8 or 16 samples per iteration were all slower.
+Dr.Jit emits a loop body depth-first from the outputs it is asked to
+evaluate, so the order in which Python traces the operations does not change
+the kernel (same IR); evaluating the sums in the recurrence's m-major order
+does (stack references in the whole kernel 3419 -> 3138, compiled with
+llc 14 for skylake-avx512), but without a measurable change in time. Also
+measured without a gain over the noise, and not kept: the uniform numbers
+drawn in the loop from per-segment PCG32 streams (no numpy draw, no Float64
+reads, no atan2; loop body 5379 instead of 6051 instructions), the texels on
+transparent huge pages (10^6 isolated RGBA gathers 31.6 -> 16.6 ms, this
+kernel 1-3 %), and LLVM vectors of 8 lanes instead of 16 (slower).
 The kernel is split into work units of :data:`BLOCK_LANES` lanes
 (:func:`_llvm_blocks`) and the uniform draw over threads
 (:func:`_fill_uniform`).
