@@ -54,7 +54,8 @@ does (stack references in the whole kernel 3419 -> 3138, compiled with
 llc 14 for skylake-avx512), but without a measurable change in time. Also
 measured without a gain over the noise, and not kept: the uniform numbers
 drawn in the loop from per-segment PCG32 streams (no numpy draw, no Float64
-reads, no atan2; loop body 5379 instead of 6051 instructions), the texels on
+reads, no atan2; with the m-major order, loop body 5379 instead of 6051
+instructions), the texels on
 transparent huge pages (10^6 isolated RGBA gathers 31.6 -> 16.6 ms, this
 kernel 1-3 %), and LLVM vectors of 8 lanes instead of 16 (slower).
 The kernel is split into work units of :data:`BLOCK_LANES` lanes

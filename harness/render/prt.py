@@ -307,7 +307,8 @@ def _escape_basis(d, esc: np.ndarray, degree: int) -> np.ndarray:
 
     from ..sh.basis import sh_basis_dr
 
-    compact = mi.Vector3f(*(mi.Float(backend.aligned(c.numpy()[esc], np.float32)) for c in (d.x, d.y, d.z)))
+    compact = mi.Vector3f(*(mi.Float(np.take(c.numpy(), esc, out=backend.aligned_empty(esc.size, np.float32)))
+                            for c in (d.x, d.y, d.z)))  # one copy each, straight into aligned memory
     terms = sh_basis_dr(compact, degree)
     dr.eval(*terms)
     return np.stack([t.numpy() for t in terms])
