@@ -58,6 +58,14 @@ reads, no atan2; with the m-major order, loop body 5379 instead of 6051
 instructions), the texels on
 transparent huge pages (10^6 isolated RGBA gathers 31.6 -> 16.6 ms, this
 kernel 1-3 %), and LLVM vectors of 8 lanes instead of 16 (slower).
+Scalar gathers are slow on this machine: Dr.Jit's scalar gather of 250k
+lanes took 6.8 ns a lane even from a 16 KiB table (19 ns for a sample's two
+float64 reads at 2k and 2k + 1), a packet gather (Array2f64, Array4f) 0.7-2 ns
+from cache, 7.4 ns from the 8 MiB map. So a sample is one packet gather: (u1,
+u2) as an Array2f64, or (x, y, z, 1/p) as an Array4f (same values, same sums:
+digests of the four samplers unchanged); measured, uniform at L = 8 against
+two scalar reads, in-process A/B over 9 rounds: median time ratio 0.91 at
+1e5 and at 1e6 samples (importance: 1.00, its numpy sampling dominates).
 The kernel is split into work units of :data:`BLOCK_LANES` lanes
 (:func:`_llvm_blocks`) and the uniform draw over threads
 (:func:`_fill_uniform`).
@@ -353,8 +361,8 @@ def _segment_kernel(kind: str, degree: int, height: int, width: int, unroll: int
     """Per-segment float32 sums (K * 3 Float of width S) of L Y / p; pure Dr.Jit.
 
     ``kind`` is ``"sphere"`` (``samples`` = one Float64 of interleaved
-    unit-square pairs u1, u2, mapped uniformly, p = 1/(4 pi)) or ``"directions"`` (``samples`` = x, y, z, 1/p
-    Floats). Lane s sums samples ``k0[s] .. end[s]``; ``zero`` (S,) starts the
+    unit-square pairs u1, u2, mapped uniformly, p = 1/(4 pi)) or ``"directions"`` (``samples`` = one Float of
+    interleaved x, y, z, 1/p). Lane s sums samples ``k0[s] .. end[s]``; ``zero`` (S,) starts the
     sums. Every array the kernel reads is an argument, so
     :func:`_frozen_segment_kernel` can replay it.
     """
@@ -364,21 +372,22 @@ def _segment_kernel(kind: str, degree: int, height: int, width: int, unroll: int
 
     m = backend.array_types()
     rt = _rotation_rows(m, rotation)  # lane-invariant: read once, outside the loop
+    # each sample is one packet gather (a pair of float64, four float32), never scalar gathers: on the
+    # 2-core machine a scalar gather cost 6.8-19 ns a lane even from L1, a packet gather 0.7-2
     if kind == "sphere":
         (u,) = samples  # interleaved (u1, u2) pairs, as numpy draws them
         inv_pdf = 4.0 * math.pi
 
         def sample(k, active):
-            return _sphere_dr(m, dr.gather(m.Float64, u, 2 * k, active),
-                              dr.gather(m.Float64, u, 2 * k + 1, active)), inv_pdf
+            pair = dr.gather(m.Array2f64, u, k, active)
+            return _sphere_dr(m, pair[0], pair[1]), inv_pdf
     else:
-        dx, dy, dz, w = samples
+        (packed,) = samples  # interleaved (x, y, z, 1/p)
 
         def sample(k, active):
+            x, y, z, w = dr.gather(m.Array4f, packed, k, active)
             # inactive lanes get (0, 0, 1): a valid direction whose weight is then zeroed
-            z = dr.select(active, dr.gather(m.Float, dz, k, active), 1.0)
-            return (m.Array3f(dr.gather(m.Float, dx, k, active), dr.gather(m.Float, dy, k, active), z),
-                    dr.gather(m.Float, w, k, active))
+            return m.Array3f(x, y, dr.select(active, z, 1.0)), w
 
     n_values = 3 * (degree + 1) ** 2
 
@@ -439,9 +448,10 @@ def _segment_sums(env, degree, starts, ends, *, unit_square=None, directions=Non
         samples = (m.Float64(backend.aligned(u, np.float64).reshape(-1)),)  # read in place
     else:
         kind = "directions"
-        d = np.asarray(directions, dtype=np.float32)
-        inv_pdf = (1.0 / np.asarray(pdf, dtype=np.float64)).astype(np.float32)
-        samples = tuple(m.Float(backend.aligned(c, np.float32)) for c in (d[:, 0], d[:, 1], d[:, 2], inv_pdf))
+        packed = backend.aligned_empty((len(pdf), 4), np.float32)
+        packed[:, :3] = directions
+        packed[:, 3] = 1.0 / np.asarray(pdf, dtype=np.float64)
+        samples = (m.Float(packed.reshape(-1)),)
     data, rotation = _environment_arrays(m, env)
     zero = dr.opaque(m.Float, 0.0, len(starts))  # opaque: a literal's width would be recorded
     with _llvm_blocks(BLOCK_LANES):
