@@ -132,37 +132,6 @@ def array_types():
     return m
 
 
-# glibc mallopt parameters; 32 MiB is the largest mmap threshold glibc accepts on 64-bit
-_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
-HEAP_ALLOCATION_LIMIT = 32 << 20
-HEAP_TRIM_THRESHOLD = 256 << 20
-
-
-@functools.lru_cache(maxsize=1)
-def keep_large_allocations() -> bool:
-    """Serve numpy's temporaries of up to 32 MiB from the reused heap, not from fresh pages (glibc only).
-
-    By default glibc maps each allocation above its threshold (128 KiB, raised
-    to the largest freed one) anew and unmaps it when freed, so every pass of
-    the sweep's statistics over a (P, 3, M) batch (6 MiB at 128^2, 28 points)
-    wrote to freshly faulted pages: measured, one unit's RGB statistics took
-    25-44 ms that way and 15-31 ms from the heap. Freed heap memory is given
-    back to the system above 256 MiB free. Returns whether it applied (False
-    off glibc, e.g. macOS, where nothing changes).
-    """
-    import ctypes
-    import ctypes.util
-
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):
-        return False
-    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
-    return bool(mallopt(_M_MMAP_THRESHOLD, HEAP_ALLOCATION_LIMIT)) and bool(
-        mallopt(_M_TRIM_THRESHOLD, HEAP_TRIM_THRESHOLD))
-
-
 @functools.lru_cache(maxsize=1)
 def _blas_controller():
     try:

@@ -43,9 +43,6 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     warnings.formatwarning = _one_line_warning
-    from . import backend
-
-    backend.keep_large_allocations()
     try:
         return int(args.func(args) or 0)
     except UserError as error:

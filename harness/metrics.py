@@ -263,39 +263,24 @@ def error_statistics_batch(y, x, var=None) -> dict:
 
     ``y`` (M,) or (M, C) reference, ``x`` (M, P) or (M, C, P) estimates (P of
     them, last axis), ``var`` like ``y`` or None. Returns a dict of
-    :class:`ErrorStatistics` field names to arrays (P,). The estimates are
-    copied point-major once (:func:`error_statistics_points`).
+    :class:`ErrorStatistics` field names to arrays (P,).
+
+    Computed point-major: the estimates are copied once to (P, M, C), so every
+    pass runs over one contiguous (M * C) block per point (a sweep's P is ~30,
+    and point-last loops ran numpy's inner loop over only P values). Every sum
+    is numpy's own reduction or einsum's loop, never BLAS: their order does not
+    depend on the thread count.
     """
     y = np.asarray(y, dtype=np.float64)
     x = np.asarray(x)
-    var = None if var is None else np.asarray(var, dtype=np.float64)
-    return error_statistics_points(y.T, x.T if y.ndim == 1 else np.transpose(x, (2, 1, 0)),
-                                   None if var is None else var.T)
-
-
-def error_statistics_points(y, x, var=None) -> dict:
-    """:func:`error_statistics_batch` on point-major arrays (what the sweep's shading returns).
-
-    ``y`` (M,) or (C, M) reference, ``x`` (P, M) or (P, C, M) estimates
-    (float32 or float64), ``var`` like ``y`` or None.
-
-    Every pass runs over one contiguous (C * M) block per point, in float64,
-    in at most three buffers of the batch's size. Every sum is numpy's own
-    reduction or einsum's loop, never BLAS: their order does not depend on
-    the thread count.
-    """
-    y = np.ascontiguousarray(y, dtype=np.float64)  # a strided (C, M) view of (M, C) made every pass 1.8x slower
-    x = np.asarray(x)
-    var = None if var is None else np.ascontiguousarray(var, dtype=np.float64)
     if y.ndim == 1:
-        y, x = y[None], x[:, None]
-        var = None if var is None else var[None]
-    n_ch, n_pix = y.shape
-    if x.ndim != 3 or x.shape[1:] != y.shape:
-        raise ValueError(f"estimates must have shape (P, {n_ch}, {n_pix}), got {x.shape}")
-    diff = np.subtract(x, y, dtype=np.float64)  # (P, C, M), a new array: modified below
-    sq = np.multiply(diff, diff)
-    n_points, n_mc = len(diff), n_pix * n_ch
+        y, x = y[:, None], x[:, None, :]
+        var = None if var is None else np.asarray(var, dtype=np.float64)[:, None]
+    n_pix, n_ch = y.shape
+    diff = np.array(np.moveaxis(x, -1, 0), dtype=np.float64, order="C")  # (P, M, C), a copy: modified below
+    diff -= y
+    sq = diff * diff
+    n_mc = n_pix * n_ch
     sq_pixel = _channel_mean(sq)  # (P, M)
     mse = sq_pixel.mean(axis=1)
     mean_y2 = float((y * y).mean())
@@ -303,7 +288,7 @@ def error_statistics_points(y, x, var=None) -> dict:
     peak = float(y.max())
     eps = REL_MSE_EPSILON * mean_y2
     nan = np.full(mse.shape, np.nan)
-    rel_mse = (np.einsum("pk,k->p", sq.reshape(n_points, -1), (1.0 / (y * y + eps)).ravel()) / n_mc
+    rel_mse = (np.einsum("pk,k->p", sq.reshape(len(mse), -1), (1.0 / (y * y + eps)).ravel()) / n_mc
                if mean_y2 > 0 else nan)
     rel = (lambda v: v / rms_y) if rms_y > 0 else (lambda v: np.full(np.shape(v), np.nan))
     out = {}
@@ -313,8 +298,9 @@ def error_statistics_points(y, x, var=None) -> dict:
             out[key] = nan
         out["resolved"] = np.ones(mse.shape, bool)
     else:
+        var = np.asarray(var, dtype=np.float64)
         per_pixel = sq_pixel
-        per_pixel -= var.mean(axis=0)  # (P, M): channel mean of (x - y)^2 - s^2
+        per_pixel -= var.mean(axis=1)  # (P, M): channel mean of (x - y)^2 - s^2
         debiased = per_pixel.mean(axis=1)
         stderr = per_pixel.std(axis=1, ddof=1) / math.sqrt(n_pix) if n_pix > 1 else nan
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -330,33 +316,33 @@ def error_statistics_points(y, x, var=None) -> dict:
         if mean_y2 > 0:
             q = debiased / mean_y2
             out["rel_sq_debiased"] = q
-            out["rel_sq_noise_stderr"] = _rel_sq_noise_stderr(y, diff, var, q, mean_y2, work=sq)
+            out["rel_sq_noise_stderr"] = _rel_sq_noise_stderr(y, diff, var, q, mean_y2)
         else:
             out["rel_sq_debiased"] = out["rel_sq_noise_stderr"] = nan
     with np.errstate(divide="ignore"):
         psnr = np.where((mse > 0) & (peak > 0), 10.0 * np.log10(peak * peak / np.where(mse > 0, mse, 1.0)), np.inf)
-    absolute = np.abs(diff, out=diff).reshape(n_points, -1)  # diff is no longer needed
+    absolute = np.abs(diff, out=sq).reshape(len(mse), -1)  # sq is no longer needed
     out.update(mse=mse, rmse=np.sqrt(mse), rel_rmse=rel(np.sqrt(mse)), rel_mse=rel_mse,
                mae=absolute.mean(axis=1), max_error=absolute.max(axis=1), psnr=psnr)
     return out
 
 
 def _channel_mean(a: np.ndarray) -> np.ndarray:
-    """Mean over the channel axis of (P, C, M), as C contiguous adds (c = 0, 1, 2 in order), (P, M)."""
-    total = a[:, 0].copy()
-    for c in range(1, a.shape[1]):
-        total += a[:, c]
-    if a.shape[1] > 1:
-        total /= a.shape[1]
+    """Mean over the last (channel) axis of (P, M, C), as C strided adds (a reduction over 3 values per pixel
+    runs numpy's loop once per pixel)."""
+    total = a[..., 0].copy()
+    for c in range(1, a.shape[-1]):
+        total += a[..., c]
+    if a.shape[-1] > 1:
+        total /= a.shape[-1]
     return total
 
 
-def _rel_sq_noise_stderr(y, diff, var, q, mean_y2, work=None) -> np.ndarray:
+def _rel_sq_noise_stderr(y, diff, var, q, mean_y2) -> np.ndarray:
     """GT-noise standard error of ``rel_sq = mse_debiased / mean(y^2)`` (see the module notes), (P,).
 
-    ``y`` (C, M), ``diff = x - y`` (P, C, M), ``var`` (C, M) the two-halves
-    estimate ``s^2 = d^2`` (``d = (A - B) / 2``), ``q`` (P,); ``work``: a
-    float64 buffer of ``diff``'s shape to compute in (overwritten), or None.
+    ``y`` (M, C), ``diff = x - y`` (P, M, C), ``var`` (M, C) the two-halves
+    estimate ``s^2 = d^2`` (``d = (A - B) / 2``), ``q`` (P,).
 
     Per pixel and channel the random part of ``(x - y)^2 - s^2`` (normalised)
     is ``-2 (e + q t) n + (n^2 - d^2)``; for Gaussian noise ``E[4 l^2 d^2]``
@@ -366,8 +352,8 @@ def _rel_sq_noise_stderr(y, diff, var, q, mean_y2, work=None) -> np.ndarray:
     channels are then combined as fully correlated, ``(mean_c 2 |l_c| |d_c|)^2``:
     exact when they are, an upper bound (at most sqrt(3) high) when not.
     """
-    n_ch, n_pix = y.shape
-    lin = np.multiply(y, q[:, None, None], out=work)  # (P, C, M): |x - y + q y| s, summed over channels below
+    n_pix, n_ch = y.shape
+    lin = y * q[:, None, None]  # (P, M, C): |x - y + q y| s, summed over channels below
     lin += diff
     np.abs(lin, out=lin)
     lin *= np.sqrt(var)
@@ -565,22 +551,18 @@ def exact_statistics(stats: dict, accuracy: float) -> dict:
 
 
 def judged_statistics(judge, shaded: np.ndarray) -> tuple[np.ndarray, dict, dict]:
-    """(judged pixels (P, 3, M_judged), RGB statistics, luminance statistics) of a batch of shaded points.
+    """(judged pixels (M_judged, 3, P), RGB statistics, luminance statistics) of a batch of shaded points.
 
     ``judge``: a sweep judge (:class:`harness.sweep.run.Judge`: ``y``, ``var``,
-    ``lum_var``, ``judged``, ``kind``, ``accuracy``). ``shaded`` (P, 3,
-    M_gbuffer), point-major (:meth:`harness.render.transfer.Transfer.shade_points`):
-    P points over the G-buffer's covered pixels;
-    the statistics are :func:`~harness.metrics.error_statistics_points` against
+    ``lum_var``, ``judged``, ``kind``, ``accuracy``). ``shaded`` (M_gbuffer,
+    3, P): P points over the G-buffer's covered pixels;
+    the statistics are :func:`~harness.metrics.error_statistics_batch` against
     the judge's reference (noise-debiased for a Mitsuba GT, through
     :func:`exact_statistics` for the exact reference).
     """
-    pixels = shaded[:, :, judge.judged]
-    rgb = error_statistics_points(judge.y.T, pixels, None if judge.var is None else judge.var.T)
-    luminance = np.multiply(pixels[:, 0], LUMINANCE[0], dtype=np.float64)
-    for c in (1, 2):
-        luminance += pixels[:, c] * LUMINANCE[c]
-    lum = error_statistics_points(judge.y @ LUMINANCE, luminance, judge.lum_var)
+    pixels = shaded[judge.judged]
+    rgb = error_statistics_batch(judge.y, pixels, judge.var)
+    lum = error_statistics_batch(judge.y @ LUMINANCE, np.einsum("mcp,c->mp", pixels, LUMINANCE), judge.lum_var)
     if judge.kind == "exact":
         rgb = exact_statistics(rgb, judge.accuracy)
         lum = exact_statistics(lum, judge.accuracy)

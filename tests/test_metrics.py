@@ -259,44 +259,6 @@ def test_batch_statistics_leave_their_inputs_alone_and_equal_the_one_point_form(
         assert batch["mse_debiased"][p] == pytest.approx(float(per_pixel.mean()), rel=1e-12)
 
 
-@pytest.mark.parametrize("noisy", [True, False])
-def test_point_major_statistics_equal_the_pixel_major_ones(noisy):
-    """error_statistics_points on (P, C, M) float32 estimates gives error_statistics_batch's numbers on the
-    same values laid out (M, C, P), luminance (1-D) included, and refuses a batch of the wrong shape."""
-    from harness.metrics import error_statistics_batch, error_statistics_points
-
-    rng = np.random.default_rng(5)
-    y = rng.uniform(0.5, 1.5, (300, 3))
-    var = rng.uniform(1e-4, 2e-4, (300, 3)) if noisy else None
-    x = (y[..., None] * (1 + 0.02 * rng.standard_normal((300, 3, 6)))).astype(np.float32)
-    points = np.ascontiguousarray(np.transpose(x, (2, 1, 0)))
-    a = error_statistics_batch(y, x, var)
-    b = error_statistics_points(y.T, points, None if var is None else var.T)
-    assert set(a) == set(b)
-    for key in a:
-        np.testing.assert_allclose(np.asarray(b[key], float), np.asarray(a[key], float), rtol=1e-12, err_msg=key)
-    one = error_statistics(y, x[..., 4].astype(np.float64), var)
-    assert b["rel_rmse"][4] == pytest.approx(one.rel_rmse, rel=1e-12)
-    lum_y, lum_x = y @ LUMINANCE, np.einsum("mcp,c->pm", x.astype(np.float64), LUMINANCE)
-    lum = error_statistics_points(lum_y, lum_x, None if var is None else var @ LUMINANCE ** 2)
-    np.testing.assert_allclose(lum["mse"], ((lum_x - lum_y) ** 2).mean(axis=1), rtol=1e-12)
-    with pytest.raises(ValueError, match=r"shape \(P, 3, 300\)"):
-        error_statistics_points(y.T, x)
-
-
-def test_heap_serves_large_temporaries_on_glibc():
-    """On glibc the allocator tuning applies (mallopt accepts both values); elsewhere it reports False."""
-    import platform
-
-    from harness.backend import keep_large_allocations
-
-    applied = keep_large_allocations()
-    if platform.system() == "Linux" and platform.libc_ver()[0] == "glibc":
-        assert applied is True
-    else:
-        assert applied is False
-
-
 def test_preview_lookup_equals_tone_map_then_rounding():
     """The preview's step lookup gives the bytes of rounding tone_map itself, over 12 decades and negatives."""
     from harness.report.images import preview, to_uint8

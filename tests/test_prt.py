@@ -287,24 +287,6 @@ def test_transfer_shades_batches_and_truncates(rng):
         Transfer(m, "ambient")
 
 
-def test_point_major_shading_is_the_pixel_major_one_transposed(rng):
-    """shade_points (P, 3, M) is shade (M, 3, P) transposed, bit for bit, against a float64 product, and
-    noise_variance's point-major form is the square of the difference's product."""
-    m = rng.normal(size=(3, 40, 16)).astype(np.float32)
-    d = rng.normal(size=m.shape).astype(np.float32)
-    t = Transfer(m, "shadowed", difference=d)
-    c = rng.normal(size=(9, 3, 5))
-    points = t.shade_points(c)
-    assert points.shape == (5, 3, 40) and points.dtype == np.float32 and points.flags.c_contiguous
-    np.testing.assert_array_equal(points, np.transpose(t.shade(c), (2, 1, 0)))
-    exact = np.einsum("cmk,kcp->pcm", m[:, :, :9].astype(np.float64), c.astype(np.float32).astype(np.float64))
-    np.testing.assert_allclose(points, exact, rtol=1e-5, atol=1e-5)
-    spread = np.einsum("cmk,kcp->pcm", d[:, :, :9].astype(np.float64), c.astype(np.float32).astype(np.float64))
-    np.testing.assert_allclose(t.noise_variance(c, point_major=True), spread ** 2, rtol=1e-4, atol=1e-5)
-    with pytest.raises(ValueError, match="batch of coefficients"):
-        t.shade_points(c[:, :, 0])
-
-
 def test_path_weights_sum_per_sample_like_a_dense_product():
     """The sparse (3n, E) path-to-sample matrix: its product with the escape basis is each sample's weighted sum."""
     from harness.render.prt import _owner_sums

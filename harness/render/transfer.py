@@ -86,28 +86,10 @@ class Transfer:
         return c.astype(np.float32, copy=False), k
 
     @staticmethod
-    def _apply_points(t, c) -> np.ndarray:
-        """``t`` (3, M, K) applied to ``c`` (K', 3, P), K' <= K: (P, 3, M) float32, one GEMM per channel
-        written straight into its rows (measured at M = 8962, K = 289, P = 28: 13 ms, against 17 ms for the
-        pixel-major product; cutting each point's zero-padded columns was slower, 29-39 ms, the small
-        products being bound by their output)."""
-        k = c.shape[0]
-        by_channel = np.ascontiguousarray(np.transpose(c, (1, 2, 0)))  # (3, P, K')
-        out = np.empty((c.shape[2], 3, t.shape[1]), np.float32)
-        for ch in range(3):
-            np.matmul(by_channel[ch], t[ch, :, :k].T, out=out[:, ch])
-        return out
-
-    def shade_points(self, coefficients, rotation=None) -> np.ndarray:
-        """Pixel radiance of a batch, point-major: (P, 3, M) float32 for coefficients (K', 3, P).
-
-        What :meth:`shade` returns, transposed: each point's pixels are
-        contiguous (what :func:`harness.metrics.error_statistics_points` reads).
-        """
-        c, _ = self._coefficients(coefficients, rotation)
-        if c.ndim != 3:
-            raise ValueError(f"shade_points takes a batch of coefficients (K, 3, P), got {c.shape}")
-        return self._apply_points(self.matrix, c)
+    def _apply(t, c) -> np.ndarray:
+        if c.ndim == 2:
+            return np.stack([t[ch] @ c[:, ch] for ch in range(3)], axis=1)
+        return np.stack([t[ch] @ c[:, ch, :] for ch in range(3)], axis=1)
 
     def shade(self, coefficients, rotation=None) -> np.ndarray:
         """Pixel radiance (M, 3) for coefficients (K', 3), or (M, 3, P) for a batch (K', 3, P).
@@ -118,22 +100,16 @@ class Transfer:
         rotated (:func:`harness.sh.rotation.rotate_coefficients`), the transfer
         is reused as is.
         """
-        c, _ = self._coefficients(coefficients, rotation)
-        if c.ndim == 2:
-            return self._apply_points(self.matrix, c[:, :, None])[0].T
-        return np.transpose(self._apply_points(self.matrix, c), (2, 1, 0))
+        c, k = self._coefficients(coefficients, rotation)
+        return self._apply(self.matrix[:, :, :k], c)
 
-    def noise_variance(self, coefficients, rotation=None, *, point_major: bool = False) -> np.ndarray | None:
-        """Variance estimate (M, 3) or (M, 3, P) of :meth:`shade` from the transfer's MC noise; None if exact.
-        ``point_major``: of a batch, (P, 3, M) like :meth:`shade_points`."""
+    def noise_variance(self, coefficients, rotation=None) -> np.ndarray | None:
+        """Variance estimate (M, 3) or (M, 3, P) of :meth:`shade` from the transfer's MC noise; None if exact."""
         if self.difference is None:
             return None
-        c, _ = self._coefficients(coefficients, rotation)
-        d = self._apply_points(self.difference, c if c.ndim == 3 else c[:, :, None])
-        d *= d
-        if point_major:
-            return d
-        return d[0].T if c.ndim == 2 else np.transpose(d, (2, 1, 0))
+        c, k = self._coefficients(coefficients, rotation)
+        d = self._apply(self.difference[:, :, :k], c)
+        return d * d
 
 
 def unshadowed_transfer(gbuffer, degree: int) -> Transfer:

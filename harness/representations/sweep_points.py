@@ -63,11 +63,11 @@ def representation_rows(ctx, unit, config, images: list | None) -> list[dict]:
         rep = get_representation(name)
         encoding = rep.fit(coefficients)
         reps.append(rep)
-        shaded.append(shade_representation(rep, encoding, ctx.gbuffer).T)
+        shaded.append(shade_representation(rep, encoding, ctx.gbuffer))
         rings.append(ringing_statistics(rep.irradiance(encoding, normals)))
-    shaded = np.stack(shaded)  # (P, 3, M), point-major
+    shaded = np.stack(shaded, axis=-1)  # (M, 3, P)
     pixels, rgb, lum = judged_statistics(judge, shaded)
-    negative = (pixels < 0).any(axis=1).mean(axis=1)
+    negative = (pixels < 0).any(axis=1).mean(axis=0)
     rows = []
     for p, rep in enumerate(reps):
         row = {"scene": unit.group.scene, "envmap": unit.group.envmap, "method": "representation",
@@ -80,7 +80,7 @@ def representation_rows(ctx, unit, config, images: list | None) -> list[dict]:
         row["sphere_min_irradiance_rel"] = _finite(rings[p][0])
         row["sphere_negative_fraction"] = float(rings[p][1])
         if images is not None or config.perceptual == "all":  # FLIP costs 0.2-2 s a point
-            image = ctx.gbuffer.scatter(shaded[p].T)
+            image = ctx.gbuffer.scatter(shaded[:, :, p])
             if config.perceptual == "all":
                 row["ssim"] = _finite(ssim_masked(judge.image, image, judge.mask, ctx.exposure))
                 row["flip"] = _finite(flip_masked(judge.image, image, judge.mask))

@@ -103,9 +103,6 @@ def _compute_group_task(compute, group, units, config, cache_dir):
     """Runs on a Dask worker: the whole group, results returned (no shared filesystem needed)."""
     if cache_dir:
         os.environ.setdefault("SHBENCH_CACHE_DIR", cache_dir)
-    from ..backend import keep_large_allocations
-
-    keep_large_allocations()  # once per worker process (cached)
     _injected_fault(group)
     return list(compute(group, units, config))
 

@@ -551,27 +551,27 @@ def _unit_rows(ctx: GroupContext, unit: Unit, config: SweepConfig, images: list 
                probe: bool = False) -> list[dict]:
     """:func:`run_unit`; ``probe``: the error statistics only (no SSIM/FLIP, no images), for the
     progressive ground truth."""
-    from ..metrics import error_statistics_points, flip_masked, ssim_masked
+    from ..metrics import error_statistics_batch, flip_masked, ssim_masked
 
     judge = ctx.judge_of(unit.transport, config)
     transfer = ctx.transfers[unit.transport]
     mask = judge.mask
     lighting = _lighting_points(ctx, unit, config, config.degrees_of(unit.method, unit.transport))
     coefficients = lighting.coefficients
-    shaded = transfer.shade_points(coefficients[:transfer.matrix.shape[-1]])  # (P, 3, M_gbuffer); PRT: to prt.degrees
+    shaded = transfer.shade(coefficients[:transfer.matrix.shape[-1]])  # (M_gbuffer, 3, P); PRT: to prt.degrees
     pixels, rgb, lum = judged_statistics(judge, shaded)
     y = judge.y
-    transfer_var = transfer.noise_variance(coefficients[:transfer.matrix.shape[-1]], point_major=True)
-    transfer_noise = (np.sqrt(transfer_var[:, :, judge.judged].mean(axis=(1, 2))) / math.sqrt(float((y * y).mean()))
+    transfer_var = transfer.noise_variance(coefficients[:transfer.matrix.shape[-1]])
+    transfer_noise = (np.sqrt(transfer_var[judge.judged].mean(axis=(0, 1))) / math.sqrt(float((y * y).mean()))
                       if transfer_var is not None else None)
     # PRT groups with interreflection: every point is also judged against the interreflected GT, so the
     # report shows what ignoring interreflection (unshadowed, shadowed) costs against the full transport
     cross = None
     if "interreflected" in ctx.transfers:
         other = ctx.judge_of("interreflected", config)
-        cross = (rgb["rel_rmse_debiased"] if other is judge else error_statistics_points(
-            other.y.T, shaded[:, :, other.judged], None if other.var is None else other.var.T)["rel_rmse_debiased"])
-    negative = (pixels < 0).any(axis=1).mean(axis=1)
+        cross = (rgb["rel_rmse_debiased"] if other is judge else error_statistics_batch(
+            other.y, shaded[other.judged], other.var)["rel_rmse_debiased"])
+    negative = (pixels < 0).any(axis=1).mean(axis=0)
     perceptual = _wants_perceptual(unit, config) and not probe
     if probe:
         images = None
@@ -593,7 +593,7 @@ def _unit_rows(ctx: GroupContext, unit: Unit, config: SweepConfig, images: list 
         row["interreflected_gt_rel_rmse_debiased"] = None if cross is None else _finite(cross[p])
         wants_image = images is not None and degree in config.image_degrees and _stores_images(unit, config)
         if perceptual or wants_image:
-            image = ctx.gbuffer.scatter(shaded[p].T)
+            image = ctx.gbuffer.scatter(shaded[:, :, p])
             if perceptual:
                 row["ssim"] = _finite(ssim_masked(judge.image, image, mask, ctx.exposure))
                 row["flip"] = _finite(flip_masked(judge.image, image, mask))
