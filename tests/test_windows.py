@@ -128,6 +128,26 @@ def test_auto_strength_of_a_nonnegative_map_is_zero():
     assert auto_deringing_strength(c[:1]) == 0.0
 
 
+def test_auto_strength_is_remembered_per_coefficient_values(bare_sun, monkeypatch):
+    """A second ask for the same coefficient values (a copy too) returns the first answer without a bisection;
+    other values and another tolerance are computed afresh."""
+    import harness.sh.windows as w
+
+    calls = []
+    real = w._auto_deringing_strength
+    monkeypatch.setattr(w, "_auto_deringing_strength", lambda *a: calls.append(a) or real(*a))
+    monkeypatch.setattr(w, "_AUTO_STRENGTHS", type(w._AUTO_STRENGTHS)())
+    c = bare_sun[: n_coefficients(6)].copy()
+    first = auto_deringing_strength(c)
+    assert first > 0.0 and len(calls) == 1
+    assert auto_deringing_strength(np.array(c)) == first and len(calls) == 1
+    assert apply_window(c, "auto")[1] == first and len(calls) == 1
+    auto_deringing_strength(c * 1.5)
+    auto_deringing_strength(c, tolerance=1e-3)
+    assert len(calls) == 3
+    assert auto_deringing_strength(c) == real(c, 1e-4, 8)
+
+
 def test_apply_window_returns_the_strength():
     c = project(synthetic.gradient_sky(height=32), 4).values
     assert apply_window(c, "laplacian", 0.01)[1] == 0.01

@@ -44,16 +44,21 @@ def _png(fig) -> bytes:
 
 def figure_png(fig, dpi: int = 90) -> bytes:
     """A figure as a PNG with an adaptive 256-colour palette (line art has few colours: measured 2-3x smaller),
-    quantised from the Agg canvas itself (no intermediate RGB PNG to encode and decode again); closes it."""
+    quantised from the Agg canvas itself (no intermediate RGB PNG to encode and decode again); closes it.
+
+    Fast octree quantisation and zlib level 6: measured on a 1116 x 1125 error-vs-N figure, 76 ms against
+    470 ms for median cut with PNG ``optimize`` (a third of the figure's whole cost), 82 KB against 83 KB;
+    the mean colour error 1.2 of 255 (0.25 with median cut), invisible on line art.
+    """
     from PIL import Image
 
     fig.set_dpi(dpi)
     fig.canvas.draw()
     rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3]
     _plt().close(fig)
-    small = Image.fromarray(rgb).quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    small = Image.fromarray(rgb).quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
     out = io.BytesIO()
-    small.save(out, format="PNG", optimize=True)
+    small.save(out, format="PNG", compress_level=6)
     return out.getvalue()
 
 

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import OrderedDict
 
 import numpy as np
 
@@ -163,15 +164,33 @@ def minimum_irradiance(coefficients, *, starts: int = 4) -> tuple[float, np.ndar
     return _refine(e_coeffs, _grid_minima(fibonacci_sphere(), values, starts), degree)
 
 
+_AUTO_STRENGTHS: OrderedDict = OrderedDict()  # (coefficients' shape and bytes, tolerance, rounds) -> lambda
+AUTO_STRENGTHS_KEPT = 1024
+
+
 def auto_deringing_strength(coefficients, *, tolerance: float = 1e-4, max_rounds: int = 8) -> float:
     """Smallest Laplacian lambda with non-negative irradiance everywhere (0 if none is needed).
 
     ``tolerance``: relative width of the final bisection bracket; the returned
-    lambda is its upper (non-negative) end.
+    lambda is its upper (non-negative) end. Remembered per coefficient values
+    in this process (a sweep's seed figures ask again for the sets its
+    quadrature points windowed: 1.0 s of bisections at the default sweep).
     """
     c = np.asarray(coefficients, dtype=np.float64)
     if c.ndim == 1:
         c = c[:, None]
+    key = (c.shape, np.ascontiguousarray(c).tobytes(), float(tolerance), int(max_rounds))
+    if key in _AUTO_STRENGTHS:
+        _AUTO_STRENGTHS.move_to_end(key)
+        return _AUTO_STRENGTHS[key]
+    lam = _auto_deringing_strength(c, tolerance, max_rounds)
+    _AUTO_STRENGTHS[key] = lam
+    while len(_AUTO_STRENGTHS) > AUTO_STRENGTHS_KEPT:
+        _AUTO_STRENGTHS.popitem(last=False)
+    return lam
+
+
+def _auto_deringing_strength(c: np.ndarray, tolerance: float, max_rounds: int) -> float:
     degree = degree_of(c.shape[0])
     if degree == 0 or minimum_irradiance(c)[0] >= 0.0:
         return 0.0

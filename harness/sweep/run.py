@@ -607,10 +607,17 @@ def _radiance_errors(ctx: GroupContext, coefficients) -> np.ndarray:
     """Relative L2 error over the sphere of each set's reconstructed light, by Parseval (P,)."""
     from ..sh.reconstruction import reconstruction_error_batch, squared_norm
 
-    norm = ctx.memo.get(("radiance_norm_sq",))  # ||L||^2 of the group's map (exact, once per group)
-    if norm is None:
-        norm = ctx.memo[("radiance_norm_sq",)] = squared_norm(ctx.env.bitmap)
+    # ||L||^2 of the group's map (exact; 80 ms at 1024 x 512): once per lighting, shared by its groups
+    norm = _RADIANCE_NORMS.get_or_compute(_lighting_key(ctx), lambda: _read_only(squared_norm(ctx.env.bitmap)))
     return reconstruction_error_batch(coefficients, ctx.exact, norm)
+
+
+_RADIANCE_NORMS = _ProcessCache(64)  # lighting content hash -> (C,) squared norm
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array
 
 
 def _stores_images(unit: Unit, config: SweepConfig) -> bool:
