@@ -64,8 +64,10 @@ float64 reads at 2k and 2k + 1), a packet gather (Array2f64, Array4f) 0.7-2 ns
 from cache, 7.4 ns from the 8 MiB map. So a sample is one packet gather: (u1,
 u2) as an Array2f64, or (x, y, z, 1/p) as an Array4f (same values, same sums:
 digests of the four samplers unchanged); measured, uniform at L = 8 against
-two scalar reads, in-process A/B over 9 rounds: median time ratio 0.91 at
-1e5 and at 1e6 samples (importance: 1.00, its numpy sampling dominates).
+two scalar reads, in-process A/B over 15 rounds: kernel time (Dr.Jit's
+history) ratio 0.958 at 1e5 and at 1e6 samples, wall 0.986 and 0.970; L = 16
+with the sweep's nested N: 0.99-1.00 (a first 9-round wall A/B said 0.91:
+noise).
 The kernel is split into work units of :data:`BLOCK_LANES` lanes
 (:func:`_llvm_blocks`) and the uniform draw over threads
 (:func:`_fill_uniform`).
