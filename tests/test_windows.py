@@ -136,7 +136,7 @@ def test_auto_strength_is_remembered_per_coefficient_values(bare_sun, monkeypatc
     calls = []
     real = w._auto_deringing_strength
     monkeypatch.setattr(w, "_auto_deringing_strength", lambda *a: calls.append(a) or real(*a))
-    monkeypatch.setattr(w, "_AUTO_STRENGTHS", type(w._AUTO_STRENGTHS)())
+    w._remembered_strength.cache_clear()
     c = bare_sun[: n_coefficients(6)].copy()
     first = auto_deringing_strength(c)
     assert first > 0.0 and len(calls) == 1

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import functools
 import math
-from collections import OrderedDict
 
 import numpy as np
 
@@ -164,7 +163,6 @@ def minimum_irradiance(coefficients, *, starts: int = 4) -> tuple[float, np.ndar
     return _refine(e_coeffs, _grid_minima(fibonacci_sphere(), values, starts), degree)
 
 
-_AUTO_STRENGTHS: OrderedDict = OrderedDict()  # (coefficients' shape and bytes, tolerance, rounds) -> lambda
 AUTO_STRENGTHS_KEPT = 1024
 
 
@@ -179,15 +177,12 @@ def auto_deringing_strength(coefficients, *, tolerance: float = 1e-4, max_rounds
     c = np.asarray(coefficients, dtype=np.float64)
     if c.ndim == 1:
         c = c[:, None]
-    key = (c.shape, np.ascontiguousarray(c).tobytes(), float(tolerance), int(max_rounds))
-    if key in _AUTO_STRENGTHS:
-        _AUTO_STRENGTHS.move_to_end(key)
-        return _AUTO_STRENGTHS[key]
-    lam = _auto_deringing_strength(c, tolerance, max_rounds)
-    _AUTO_STRENGTHS[key] = lam
-    while len(_AUTO_STRENGTHS) > AUTO_STRENGTHS_KEPT:
-        _AUTO_STRENGTHS.popitem(last=False)
-    return lam
+    return _remembered_strength(c.shape, np.ascontiguousarray(c).tobytes(), float(tolerance), int(max_rounds))
+
+
+@functools.lru_cache(maxsize=AUTO_STRENGTHS_KEPT)
+def _remembered_strength(shape: tuple, values: bytes, tolerance: float, max_rounds: int) -> float:
+    return _auto_deringing_strength(np.frombuffer(values, dtype=np.float64).reshape(shape), tolerance, max_rounds)
 
 
 def _auto_deringing_strength(c: np.ndarray, tolerance: float, max_rounds: int) -> float:
