@@ -8,3 +8,7 @@ Stages (one module or sub-package each, data flowing one way):
 """
 
 __version__ = "0.1.0"
+
+from .backend import pin_blas_to_one_thread as _pin_blas_to_one_thread
+
+_pin_blas_to_one_thread()  # the same bits on any thread setting (see the function)

@@ -132,28 +132,30 @@ def array_types():
     return m
 
 
-@functools.lru_cache(maxsize=1)
-def _blas_controller():
-    try:
-        from threadpoolctl import ThreadpoolController
-    except ImportError:  # optional (the bench extra): then BLAS keeps its own threading
-        return None
-    return ThreadpoolController()  # inspecting the loaded libraries once (ms), not per call
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
 
 
-def one_blas_thread():
-    """Context: BLAS on one thread (with threadpoolctl, the ``bench`` extra), else as configured.
+def pin_blas_to_one_thread() -> None:
+    """BLAS on one thread in this process, whatever the thread variables say (called when ``harness`` is imported).
 
-    For products too small to gain from a second thread, and for Python
-    threads that each run their own products: on a shared 2-core machine a
-    second BLAS thread mostly waits for a descheduled helper (measured:
-    forming the SH rotation blocks of degree 128 took 3.8 s on two threads
-    under load, 0.45 s on one).
+    A multi-threaded BLAS product is not the same bits as a one-threaded one on
+    every CPU: on this project's AMD EPYC machine (OpenBLAS 0.3.31, Haswell
+    kernels), 20 of 112 float64 product shapes from 100 x 18 x 9 to 2000 x
+    130 x 65 gave other bits on two threads than on one (the quadrature's
+    Legendre-Fourier table at L = 64 among them), while a 2-core Xeon gave
+    the same. The harness promises the same bytes on any thread setting, so
+    BLAS never splits a product; the parallelism is Dr.Jit's thread pool and
+    the quadrature's row chunks (a split that depends on the map's shape
+    alone). The libraries loaded now (numpy's BLAS, loaded with this
+    module) are limited through threadpoolctl, and
+    the thread variables are set to 1 for those loaded later (scipy's
+    OpenBLAS) and for child processes.
     """
-    controller = _blas_controller()
-    if controller is None:
-        return contextlib.nullcontext()
-    return controller.limit(limits=1, user_api="blas")
+    from threadpoolctl import threadpool_limits
+
+    for name in BLAS_THREAD_VARIABLES:
+        os.environ[name] = "1"
+    threadpool_limits(limits=1, user_api="blas")
 
 
 def aligned_empty(shape, dtype, alignment: int = 64) -> np.ndarray:

@@ -8,7 +8,7 @@ these tests check that it traces Mitsuba's very samples, that repeated renders
 are byte-identical at a size that shows the race, and that every stage's
 output is the same bytes with 1 or 2 Dr.Jit threads, BLAS/OpenMP thread
 variables set or unset, and the optional extras (sphericart,
-threadpoolctl, dask) importable or not.
+dask, polars) importable or not.
 """
 
 from __future__ import annotations
@@ -112,10 +112,6 @@ def test_every_stage_is_the_same_bytes_across_threads_blas_settings_and_extras()
     one = run_probe({"SHBENCH_THREADS": 1, "OPENBLAS_NUM_THREADS": 1, "OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1})
     two = run_probe({"SHBENCH_THREADS": 2, "SHBENCH_PROBE_NO_EXTRAS": 1})
     assert (one["threads"], two["threads"]) == (1, 2)
-    import importlib.util
-
-    # run 1 took the extras' paths (threadpoolctl's BLAS limits in the quadrature and rotation), run 2 had none
-    assert ("threadpoolctl" in one["extras"]) == (importlib.util.find_spec("threadpoolctl") is not None)
     assert two["extras"] == []
     assert _same_except(one, two, "threads", "extras") == []
 

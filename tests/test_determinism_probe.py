@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-# The optional extras whose presence could change a code path (threadpoolctl's BLAS limits, ...). ducc0 is
-# not one: the quadrature's row FFT is ducc0's on every install (a required dependency).
-EXTRAS = ("sphericart", "threadpoolctl", "polars", "dask", "distributed")
+# The optional extras whose presence could change a code path. ducc0 and threadpoolctl are not: the
+# quadrature's row FFT is ducc0's and BLAS is pinned to one thread through threadpoolctl on every
+# install (required dependencies).
+EXTRAS = ("sphericart", "polars", "dask", "distributed")
 THREAD_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "SHBENCH_THREADS")
 # A GT that shows the film's race today: sphere under city, 64^2, 256 spp (two halves of 128).
 RACE_RES, RACE_SPP = 64, 256

@@ -18,7 +18,6 @@ from harness.conventions import n_coefficients, rotation_matrix
 from harness.envmap import load_environment, synthetic
 from harness.projection import project
 from harness.sh.basis import sh_basis
-from harness.backend import one_blas_thread
 from harness.sh.rotation import band_matrices, full_matrix, rotate_coefficients
 
 # Rotating coefficients and rotating the quadrature's directions agree to
@@ -135,9 +134,8 @@ def band_matrices_by_projection(matrix, degree):
     points = np.stack([r * np.cos(PHI), r * np.sin(PHI), Z], axis=-1).reshape(-1, 3)
     weights = np.repeat(wz, n_phi) * (2.0 * np.pi / n_phi)
     basis, rotated = sh_basis(points, degree), sh_basis(points @ np.asarray(matrix).T, degree)
-    with one_blas_thread():  # small products: a second BLAS thread only waits on a busy machine
-        return [(rotated[:, l * l:(l + 1) ** 2] * weights[:, None]).T @ basis[:, l * l:(l + 1) ** 2]
-                for l in range(degree + 1)]
+    return [(rotated[:, l * l:(l + 1) ** 2] * weights[:, None]).T @ basis[:, l * l:(l + 1) ** 2]
+            for l in range(degree + 1)]
 
 
 def recurrence_rounding(degree: int) -> float:

@@ -50,7 +50,7 @@ def run_benchmark(*, quick: bool = False, repeats: int | None = None, variant: s
     variant : {"auto", "llvm_ad_rgb", "cuda_ad_rgb"}
         Back-end of the Dr.Jit parts (``harness.backend``).
     threads : int, optional
-        Threads for Dr.Jit and (with threadpoolctl) BLAS/OpenMP; default: as configured.
+        Threads for Dr.Jit and OpenMP (BLAS stays on one thread); default: as configured.
     baselines : bool
         Time the numpy / sphericart baselines (and the brute force) too.
     memory_check : bool

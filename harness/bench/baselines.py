@@ -109,11 +109,10 @@ class Ducc0Projection:
 
 
 def thread_limits(blas: int | None, openmp: int | None):
-    """Context holding BLAS and/or OpenMP pools to the given sizes (threadpoolctl; no-op without it)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return contextlib.nullcontext()
+    """Context holding BLAS and/or OpenMP pools to the given sizes (threadpoolctl); the pin of
+    :func:`harness.backend.pin_blas_to_one_thread` comes back on leaving it."""
+    from threadpoolctl import threadpool_limits
+
     limits = {k: v for k, v in (("blas", blas), ("openmp", openmp)) if v is not None}
     return threadpool_limits(limits=limits) if limits else contextlib.nullcontext()
 

@@ -6,7 +6,7 @@ machine):
 
 * ``float32_flops`` - a Dr.Jit kernel of 16 independent FMA chains per lane
   in a loop (no memory traffic), flops = 2 per FMA;
-* ``float64_gemm_flops`` - numpy (BLAS) float64 matrix product, the engine
+* ``float64_gemm_flops`` - numpy (BLAS) float64 matrix product on every core, the engine
   of the exact quadrature;
 * ``bandwidth`` - a Dr.Jit kernel that reads one float32 array and writes
   another (``y = a x``), bytes = read + written, arrays of
@@ -111,7 +111,10 @@ def measure_rates(repeats: int = 5) -> Rates:
     n = 1024
     rng = np.random.default_rng(0)
     p, q = rng.random((n, n)), rng.random((n, n))
-    gemm = 2.0 * n**3 / _best_of(lambda: p @ q, repeats)
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=os.cpu_count() or 1, user_api="blas"):  # the machine's rate, every core
+        gemm = 2.0 * n**3 / _best_of(lambda: p @ q, repeats)
 
     count = BANDWIDTH_BYTES // 4
     src = dr.arange(m.Float, count)
@@ -137,17 +140,16 @@ def cpu_model() -> str:
 
 
 def blas_threads() -> dict:
-    """Thread pools of the native libraries numpy and sphericart use (threadpoolctl, if installed)."""
-    try:
-        from threadpoolctl import threadpool_info
-    except ImportError:
-        return {"note": "threadpoolctl not installed; BLAS/OpenMP thread counts unknown"}
+    """Thread pools of the native libraries numpy and sphericart use (BLAS: 1, harness.backend's pin)."""
+    from threadpoolctl import threadpool_info
+
     return {f"{p.get('user_api')}:{p.get('internal_api')}": p.get("num_threads") for p in threadpool_info()}
 
 
 @contextlib.contextmanager
 def limit_threads(n: int | None):
-    """Run with ``n`` threads in Dr.Jit and (through threadpoolctl) BLAS/OpenMP; None: leave as is."""
+    """Run with ``n`` threads in Dr.Jit and OpenMP (threadpoolctl); None: leave as is. BLAS stays on one
+    thread (:func:`harness.backend.pin_blas_to_one_thread`): the harness never runs it on more."""
     if n is None:
         yield
         return
@@ -156,13 +158,10 @@ def limit_threads(n: int | None):
     before = dr.thread_count()
     dr.set_thread_count(n)
     try:
-        try:
-            from threadpoolctl import threadpool_limits
-        except ImportError:
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=n, user_api="openmp"):
             yield
-        else:
-            with threadpool_limits(limits=n):
-                yield
     finally:
         dr.set_thread_count(before)
 

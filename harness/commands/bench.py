@@ -22,7 +22,7 @@ def add_parser(sub):
     p.add_argument("--repeats", type=int, default=None, help="timed repeats per implementation (default 9; 3 with --quick)")
     p.add_argument("--variant", default="auto", choices=("auto", "llvm_ad_rgb", "cuda_ad_rgb"),
                    help="Dr.Jit back-end (default: auto = CUDA if there is a GPU, else LLVM)")
-    p.add_argument("--threads", type=int, default=None, help="threads for Dr.Jit and BLAS/OpenMP (default: all)")
+    p.add_argument("--threads", type=int, default=None, help="threads for Dr.Jit and OpenMP; BLAS runs on one thread (default: all)")
     p.add_argument("--no-baselines", dest="baselines", action="store_false",
                    help="time only ours (skip numpy, sphericart and the brute force)")
     p.add_argument("--no-memory-check", dest="memory_check", action="store_false",

@@ -31,10 +31,10 @@ map at degree 8: 3-5 ms against 26 ms for a full-map FFT):
   exact weights ``h sinc^2(m/W) e^{-i m h/2}``. Rows go through in chunks of
   at most :data:`CHUNK_ELEMENTS` values, all of one size (:func:`_chunk_rows`),
   spread over threads for maps of :data:`FFT_THREAD_MIN_ELEMENTS` values or
-  more (each with one BLAS thread); the float64, channel-major copy either
+  more (BLAS itself runs on one thread: :func:`harness.backend.pin_blas_to_one_thread`);
+  the float64, channel-major copy either
   needs is a reused buffer (:class:`_Scratch`: a 4096 x 2048 map never exists
-  in float64, and no call pays fresh page faults); a single-chunk map's small
-  products run BLAS single-threaded (:data:`SINGLE_THREAD_FLOPS`).
+  in float64, and no call pays fresh page faults).
 * The column stage is cached per (H, L) (:class:`ColumnWeights`): the
   Fourier coefficients of every q_l^m sin^m sin (O(L^3), by a folded DCT of
   their samples at L + 2 angles; the same for every H) and the moment tables
@@ -61,7 +61,6 @@ rounding (tests compare against an independent Gauss product rule at 1e-12).
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
 import os
@@ -70,7 +69,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..backend import one_blas_thread
 from ..conventions import n_coefficients, sh_index
 from ..sh.basis import recurrence_coefficients
 from ..sh.rotation import SHRotation
@@ -85,11 +83,6 @@ ENVMAP_TO_POLAR = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 # (measured on 2 cores under load: 4096 x 2048 at degree 32 took 4.4 s in
 # 64 Ki chunks, 0.36 s in 1 Mi chunks).
 CHUNK_ELEMENTS = 1 << 20
-# Row transforms below this many flops run BLAS on one thread (if threadpoolctl
-# is installed): on a busy 2-core machine a multi-threaded product waits for a
-# descheduled helper thread - measured 16 ms for 1024 x 512 at degree 8
-# against 5 ms on one thread - while the gain from a second thread is < 1 ms.
-SINGLE_THREAD_FLOPS = 3e8
 # The row transform switches from the direct DFT product to ducc0's real FFT
 # from this degree on, whatever the width: measured on this 2-core Xeon, quiet,
 # medians of 15 interleaved rounds of the row stage, time DFT / FFT:
@@ -99,11 +92,6 @@ SINGLE_THREAD_FLOPS = 3e8
 # (The former rule, the DFT table outgrowing 2 MiB, kept the DFT to L127 at
 # W = 1024, up to 2x slower.)
 FFT_MIN_DEGREE = 32
-
-
-def _blas_threads(flops: float):
-    """Context: one BLAS thread for small products (see SINGLE_THREAD_FLOPS)."""
-    return one_blas_thread() if flops < SINGLE_THREAD_FLOPS else contextlib.nullcontext()
 
 
 def _gauss_points(height: int, degree: int) -> int:
@@ -519,13 +507,11 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
     if workers > 1:  # chunks write disjoint rows of out, and each row's numbers do not depend on the split
         from concurrent.futures import ThreadPoolExecutor
 
-        with one_blas_thread(), ThreadPoolExecutor(workers) as pool:  # the threads are the chunks'
+        with ThreadPoolExecutor(workers) as pool:
             list(pool.map(rows_of, starts))
     else:
-        flops = 2.0 * height * channels * width * 2 * n if method == "dft" else 0.0
-        with _blas_threads(flops) if method == "dft" else contextlib.nullcontext():
-            for r0 in starts:
-                rows_of(r0)
+        for r0 in starts:
+            rows_of(r0)
     return out.view(np.float64)
 
 
@@ -631,14 +617,13 @@ def project_latlong_polar(bitmap: np.ndarray, degree: int) -> np.ndarray:
     del spectrum, mirrored
     polar = np.zeros((n_coefficients(degree), channels))
     flat_polar = polar.reshape(-1)
-    with _blas_threads(2.0 * (degree + 2) * J * 2 * n * channels):
-        for parity, start, width, table, stack, cos_src, cos_dst, sin_src, sin_dst in plan:
-            moments = table @ folded[parity][:, start:start + width]  # (n_k, len(ms) * 2 C): (m, C, part)
-            count = stack.shape[0]
-            moments = moments.reshape(len(table), count, 2 * channels).transpose(1, 0, 2)  # (m, k, 2C)
-            part = np.matmul(stack, moments).reshape(-1)  # (m * rows, (C, part)), flat
-            flat_polar[cos_dst] = part[cos_src]
-            flat_polar[sin_dst] = -part[sin_src]  # the layout holds minus the sin integral
+    for parity, start, width, table, stack, cos_src, cos_dst, sin_src, sin_dst in plan:
+        moments = table @ folded[parity][:, start:start + width]  # (n_k, len(ms) * 2 C): (m, C, part)
+        count = stack.shape[0]
+        moments = moments.reshape(len(table), count, 2 * channels).transpose(1, 0, 2)  # (m, k, 2C)
+        part = np.matmul(stack, moments).reshape(-1)  # (m * rows, (C, part)), flat
+        flat_polar[cos_dst] = part[cos_src]
+        flat_polar[sin_dst] = -part[sin_src]  # the layout holds minus the sin integral
     return polar
 
 

@@ -74,7 +74,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..backend import one_blas_thread
 from ..conventions import degree_of, n_coefficients, rotation_matrix
 
 __all__ = ["SHRotation", "apply_band_matrices", "band_matrices", "full_matrix", "rotate_coefficients",
@@ -254,12 +253,11 @@ def _j_product(x: np.ndarray, degree: int, transpose: bool = False) -> np.ndarra
     padded = np.zeros((size + 1, channels))
     padded[:size] = x
     out = np.empty((size + 1, channels))
-    with one_blas_thread():
-        for stack, rows, cols in _j_batches(degree):
-            if transpose:
-                out[cols] = np.matmul(stack.transpose(0, 2, 1), padded[rows])
-            else:
-                out[rows] = np.matmul(stack, padded[cols])
+    for stack, rows, cols in _j_batches(degree):
+        if transpose:
+            out[cols] = np.matmul(stack.transpose(0, 2, 1), padded[rows])
+        else:
+            out[rows] = np.matmul(stack, padded[cols])
     return out[:size]
 
 
@@ -411,12 +409,11 @@ class SHRotation:
             raise ValueError(f"degree must be >= 0, got {degree}")
         alpha, beta, gamma = self.angles
         out = []
-        with one_blas_thread():
-            for l, j in enumerate(_j_blocks(degree)):
-                left = _z_rows(j, l, alpha + 0.5 * math.pi)
-                right = _z_rows(_z_rows(j, l, 0.5 * math.pi - gamma).T, l, beta)
-                block = left @ right
-                out.append(-block if (self.reflection and l % 2) else block)
+        for l, j in enumerate(_j_blocks(degree)):
+            left = _z_rows(j, l, alpha + 0.5 * math.pi)
+            right = _z_rows(_z_rows(j, l, 0.5 * math.pi - gamma).T, l, beta)
+            block = left @ right
+            out.append(-block if (self.reflection and l % 2) else block)
         return out
 
 
