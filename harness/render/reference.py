@@ -529,14 +529,18 @@ def _device_tables(m, env):
         table, totals = row_tables(env.bitmap)
         # the bitmap's own float32 samples, widened exactly to float64
         b = np.asarray(env.bitmap, dtype=np.float32).astype(np.float64)
-        packed = np.zeros(table.shape[:2] + (_PACKET,), np.float64)
+        # 64-byte aligned, so that a texel's 128-byte packet is two cache lines, not three (numpy's own
+        # allocation starts 16 bytes past a page: measured on the AMD EPYC machine, 16384 normals at
+        # 2 points, 0.74-0.87 s aligned against 1.16-1.38 s, three alternating process pairs)
+        packed = backend.aligned_empty(table.shape[:2] + (_PACKET,), np.float64)
+        packed[..., _STRIDE + _SAMPLES:] = 0.0
         packed[..., :_STRIDE] = table[..., 6:]
         packed[..., _STRIDE:_STRIDE + 3] = b
         packed[..., _STRIDE + 3:_STRIDE + 6] = np.roll(b, -1, axis=1)
         while len(_TABLES) >= _TABLES_KEEP:
             _TABLES.pop(next(iter(_TABLES)))
-        _TABLES[key] = (m.Float64(packed.ravel()), m.Float64(totals.ravel()),
-                        m.Float64(lit_band_prefix(totals).ravel()))
+        _TABLES[key] = (m.Float64(packed.reshape(-1)), m.Float64(backend.aligned(totals.ravel())),
+                        m.Float64(backend.aligned(lit_band_prefix(totals).ravel())))
     return _TABLES[key]
 
 
