@@ -94,7 +94,8 @@ Xeon the kernel was bound by its instruction stream. On the AMD EPYC machine
 that replaced it, the table reads matter: 16384 normals at 2 points took 1.07 s,
 0.62 s with every read folded into the table's first 512 texels, 0.37 s with no
 table read; the table is therefore 64-byte aligned, a texel's packet two cache
-lines (0.74-0.87 s); a knot-major layout was slower there too, 1.20-1.24 s.) Cost: normals x ~0.64 (H + 1)
+lines (0.74-0.87 s); a knot-major layout, unaligned, was slower there too:
+1.20-1.24 s against 1.07-1.11 s.) Cost: normals x ~0.64 (H + 1)
 segments x nodes x 2 rows x 2 arc ends x one 16-float64 packet load (9
 anchored prefixes, the bitmap's two float32 samples widened exactly, a pad),
 plus 2 x 9 row totals per segment; the table is 128 bytes per texel (64 MB
