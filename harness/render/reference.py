@@ -101,9 +101,14 @@ anchored prefixes, the bitmap's two float32 samples widened exactly, a pad),
 plus 2 x 9 row totals per segment; the table is 128 bytes per texel (64 MB
 for a 1024 x 512 map, memoised for the last two maps). Normals go through in
 chunks of :data:`NORMAL_CHUNK`, each normal's theta segments split over up to
-:data:`MAX_PARTS` lanes (:data:`LANES` a launch): Dr.Jit's LLVM back-end ran a
-launch of up to 2^18 lanes on one thread, so the bench's 16384 normals used
-one core (the brute force's launch still does). Measured in one process,
+:data:`MAX_PARTS` lanes (:data:`LANES` a launch at least): on the Xeon, Dr.Jit's
+LLVM back-end ran a launch of 16384 lanes on one thread, so the bench's 16384
+normals used one core (the brute force's launch still does). A part walks its
+segments down theta, so row j + 1 of one segment is row j of the next, at
+nearly the same knots: on the AMD EPYC machine, 16 parts a normal (2^18 lanes,
+both threads busy: CPU / wall 1.92) against 64 (2^20 lanes), minimum of 5 calls
+per process, eight alternating process pairs: time ratio 0.81-1.03, median
+0.90. Measured in one process,
 paired, at the bench's 16384 random normals on ``city`` 1024 x 512 (load
 2.9-3.9 on 2 cores, so about one core each): the texel brute force 72.0 s,
 this rule 2.8 s unchecked (25.7x), 3.0-4.3 s with its check (median 3.6 s,
@@ -476,9 +481,9 @@ def _kernel_chunk(m, tables, n_local: np.ndarray, height: int, width: int, nodes
     return total
 
 
-# lanes per kernel launch the normals' theta segments are spread over (at least): Dr.Jit's LLVM
-# back-end ran a launch of up to 2^18 lanes on one thread (measured), so 16384 normals used one core
-LANES = 1 << 20
+# lanes per kernel launch the normals' theta segments are spread over (at least): enough work units
+# for both threads (16384 lanes ran on one), few parts per normal (see the module docstring)
+LANES = 1 << 18
 MAX_PARTS = 64
 
 
