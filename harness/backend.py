@@ -158,6 +158,32 @@ def pin_blas_to_one_thread() -> None:
     threadpool_limits(limits=1, user_api="blas")
 
 
+def worker_threads() -> int:
+    """Threads for the numpy work shbench splits itself (the quadrature's row chunks and column classes, the
+    SH rotation's J batches): ``$SHBENCH_THREADS`` or the CPUs this process may use. Every such split is
+    fixed by the work's shape, so the result's bits never depend on this number."""
+    value = os.environ.get(THREADS_ENV, "")
+    if value.isdigit() and int(value) > 0:
+        return int(value)
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def run_parallel(function, items, threads: int) -> None:
+    """``function(item)`` for every item, on up to ``threads`` Python threads (numpy and BLAS release the
+    GIL); the calls must write disjoint outputs. One thread: in order, in this thread."""
+    items = list(items)
+    threads = min(threads, len(items))
+    if threads <= 1:
+        for item in items:
+            function(item)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(threads) as pool:
+        for _ in pool.map(function, items):
+            pass
+
+
 def aligned_empty(shape, dtype, alignment: int = 64) -> np.ndarray:
     """An uninitialised C-contiguous array whose data starts on an ``alignment``-byte boundary."""
     size = int(np.prod(shape))

@@ -143,3 +143,24 @@ def test_point_statistics_are_the_same_bytes_on_one_and_two_blas_threads():
         digests.add(subprocess.run([sys.executable, "-c", _STATISTICS_PROBE], env=env, check=True,
                                    capture_output=True, text=True).stdout.strip())
     assert len(digests) == 1
+
+
+_BLAS_PROBE = """
+import harness, scipy.linalg, threadpoolctl, os
+print(sorted({i["num_threads"] for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"}),
+      os.environ["OPENBLAS_NUM_THREADS"])
+"""
+
+
+def test_blas_runs_on_one_thread_whatever_the_thread_variables():
+    """``import harness`` pins every BLAS to one thread, numpy's loaded before it and scipy's loaded after
+    (OpenBLAS's multi-threaded products are other bits than one-threaded ones on some CPUs)."""
+    import os
+    import subprocess
+    import sys
+
+    for threads in ("2", "4"):
+        env = dict(os.environ, OPENBLAS_NUM_THREADS=threads, OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
+        out = subprocess.run([sys.executable, "-c", _BLAS_PROBE], env=env, check=True, capture_output=True,
+                             text=True).stdout.split()
+        assert out == ["[1]", "1"]

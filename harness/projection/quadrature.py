@@ -63,12 +63,12 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 import threading
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..backend import run_parallel, worker_threads
 from ..conventions import n_coefficients, sh_index
 from ..sh.basis import recurrence_coefficients
 from ..sh.rotation import SHRotation
@@ -92,6 +92,9 @@ CHUNK_ELEMENTS = 1 << 20
 # (The former rule, the DFT table outgrowing 2 MiB, kept the DFT to L127 at
 # W = 1024, up to 2x slower.)
 FFT_MIN_DEGREE = 32
+# From this degree on the four classes of the column stage run on worker threads (at L = 128 each is
+# ~0.9 ms on 1024 x 512, ~10 ms on 4096 x 2048; a thread pool costs ~0.1 ms)
+PARALLEL_MIN_DEGREE = 64
 
 
 def _gauss_points(height: int, degree: int) -> int:
@@ -427,13 +430,8 @@ FFT_THREAD_MIN_ELEMENTS = 1 << 19  # below this (512x256 RGB: 3.9e5 values) thre
 
 
 def _fft_workers(n_elements: int) -> int:
-    """Threads for the row stage (FFT or DFT): ``$SHBENCH_THREADS`` or the CPUs this process may use (1 for small maps)."""
-    if n_elements < FFT_THREAD_MIN_ELEMENTS:
-        return 1
-    value = os.environ.get("SHBENCH_THREADS", "")
-    if value.isdigit() and int(value) > 0:
-        return int(value)
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    """Threads for the row stage (FFT or DFT): :func:`harness.backend.worker_threads` (1 for small maps)."""
+    return 1 if n_elements < FFT_THREAD_MIN_ELEMENTS else worker_threads()
 
 
 def _use_fft(width: int, degree: int) -> bool:
@@ -502,16 +500,8 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
                     block[r0:r1].real = part[:, :, mpar:n:2].transpose(0, 2, 1)
                     np.negative(part[:, :, n + mpar::2].transpose(0, 2, 1), out=block[r0:r1].imag)
 
-    starts = range(0, height, rows)
-    workers = min(len(starts), _fft_workers(height * width * channels))
-    if workers > 1:  # chunks write disjoint rows of out, and each row's numbers do not depend on the split
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(workers) as pool:
-            list(pool.map(rows_of, starts))
-    else:
-        for r0 in starts:
-            rows_of(r0)
+    # chunks write disjoint rows of out, and each row's numbers do not depend on the split
+    run_parallel(rows_of, range(0, height, rows), _fft_workers(height * width * channels))
     return out.view(np.float64)
 
 
@@ -617,13 +607,17 @@ def project_latlong_polar(bitmap: np.ndarray, degree: int) -> np.ndarray:
     del spectrum, mirrored
     polar = np.zeros((n_coefficients(degree), channels))
     flat_polar = polar.reshape(-1)
-    for parity, start, width, table, stack, cos_src, cos_dst, sin_src, sin_dst in plan:
+
+    def column_class(entry) -> None:  # the classes write disjoint coefficients
+        parity, start, width, table, stack, cos_src, cos_dst, sin_src, sin_dst = entry
         moments = table @ folded[parity][:, start:start + width]  # (n_k, len(ms) * 2 C): (m, C, part)
         count = stack.shape[0]
         moments = moments.reshape(len(table), count, 2 * channels).transpose(1, 0, 2)  # (m, k, 2C)
         part = np.matmul(stack, moments).reshape(-1)  # (m * rows, (C, part)), flat
         flat_polar[cos_dst] = part[cos_src]
         flat_polar[sin_dst] = -part[sin_src]  # the layout holds minus the sin integral
+
+    run_parallel(column_class, plan, worker_threads() if degree >= PARALLEL_MIN_DEGREE else 1)
     return polar
 
 
