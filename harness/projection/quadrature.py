@@ -40,7 +40,9 @@ map at degree 8: 3-5 ms against 26 ms for a full-map FFT):
   their samples at L + 2 angles; the same for every H) and the moment tables
   of the northern rows (O(L H); parity gives the southern ones). Per call:
   four matrix products for the moments of the folded columns
-  ``s_j +- s_{H-1-j}``, then one small product per m. This replaced a
+  ``s_j +- s_{H-1-j}``, then one small product per m; from
+  :data:`PARALLEL_MIN_DEGREE` on, the four classes (m % 2, (l - m) % 2) run on
+  worker threads. This replaced a
   Gauss-Legendre rule on every interval, whose table took 1.3 s to build at
   4096 x 2048, L = 128 (at load 4.6-9; now 0.3 s at load 16) and 69 MB to keep (now 6.5 MB).
 * The row spectra are written straight into the column stage's layout
