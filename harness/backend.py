@@ -7,7 +7,6 @@ is checked here before any kernel is built.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import os
 
@@ -145,8 +144,8 @@ def pin_blas_to_one_thread() -> None:
     Legendre-Fourier table at L = 64 among them), while a 2-core Xeon gave
     the same. The harness promises the same bytes on any thread setting, so
     BLAS never splits a product; the parallelism is Dr.Jit's thread pool and
-    the quadrature's row chunks (a split that depends on the map's shape
-    alone). The libraries loaded now (numpy's BLAS, loaded with this
+    the quadrature's row chunks and column classes (:func:`run_parallel`, a
+    split that depends on the work's shape alone). The libraries loaded now (numpy's BLAS, loaded with this
     module) are limited through threadpoolctl, and
     the thread variables are set to 1 for those loaded later (scipy's
     OpenBLAS) and for child processes.
@@ -159,9 +158,9 @@ def pin_blas_to_one_thread() -> None:
 
 
 def worker_threads() -> int:
-    """Threads for the numpy work shbench splits itself (the quadrature's row chunks and column classes, the
-    SH rotation's J batches): ``$SHBENCH_THREADS`` or the CPUs this process may use. Every such split is
-    fixed by the work's shape, so the result's bits never depend on this number."""
+    """Threads for the numpy work shbench splits itself (the quadrature's row chunks and column classes):
+    ``$SHBENCH_THREADS`` or the CPUs this process may use. Every such split is fixed by the work's shape,
+    so the result's bits never depend on this number."""
     value = os.environ.get(THREADS_ENV, "")
     if value.isdigit() and int(value) > 0:
         return int(value)

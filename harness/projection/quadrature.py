@@ -598,7 +598,6 @@ def project_latlong_polar(bitmap: np.ndarray, degree: int) -> np.ndarray:
     """
     bitmap = np.asarray(bitmap)
     height, _, channels = bitmap.shape
-    n = degree + 1
     if height < 2:
         raise ValueError(f"a lat-long map needs at least 2 rows, got {height}")
     plan = _column_plan(height, degree, channels)
