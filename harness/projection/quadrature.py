@@ -79,12 +79,15 @@ from ..sh.rotation import SHRotation
 # usual spherical angles about +Z: P d = (-d_z, d_x, d_y).  det(P) = -1.
 ENVMAP_TO_POLAR = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
-# Values (texels x channels) per chunk of the row transform: 1 Mi float64
-# (8 MB). Few, large products matter more than cache residency: with several
-# BLAS threads on a busy machine every product pays a thread hand-off
-# (measured on 2 cores under load: 4096 x 2048 at degree 32 took 4.4 s in
-# 64 Ki chunks, 0.36 s in 1 Mi chunks).
-CHUNK_ELEMENTS = 1 << 20
+# Values (texels x channels) per chunk of the row transform: 512 Ki float64 (4 MB). With BLAS on one
+# thread (harness.backend.pin_blas_to_one_thread) no product pays a thread hand-off any more (under the
+# former multi-threaded BLAS, 4096 x 2048 at degree 32 took 4.4 s in 64 Ki chunks, 0.36 s in 1 Mi), and
+# smaller chunks stay in cache: measured on the AMD EPYC machine, whole projections, 15 paired rounds in
+# one process, 512 Ki against 1 Mi: 1024 x 512 L8 3.74 / 3.96 ms, L128 12.14 / 11.94 ms, 4096 x 2048
+# L32 50.6 / 54.0 ms, L256 103 / 107 ms, the same bits (256 Ki: faster at 1024 x 512, slower at 4096).
+# The split depends on the map's shape alone; a row's bits may depend on it (ducc0 transforms rows in
+# SIMD groups: 12 rows of 4096 batched, split 5 + 7 and one by one differ by up to 3.5e-14).
+CHUNK_ELEMENTS = 1 << 19
 # The row transform switches from the direct DFT product to ducc0's real FFT
 # from this degree on, whatever the width: measured on this 2-core Xeon, quiet,
 # medians of 15 interleaved rounds of the row stage, time DFT / FFT:
@@ -393,7 +396,7 @@ def _rfft_rows(rows: np.ndarray, out: np.ndarray) -> np.ndarray:
     differs from it by up to 2e-14 on rows of 4096) is 2x faster than numpy's
     rfft here (measured on this 2-core machine: 1536 rows of 1024, 7.1 against
     15.2 ms). :func:`_row_spectrum` calls it on chunks of rows, the chunks
-    spread over threads; each row's numbers do not depend on the split.
+    spread over threads; the split is fixed by the map's shape (a row's bits may depend on it).
     """
     import ducc0
 
@@ -502,7 +505,7 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
                     block[r0:r1].real = part[:, :, mpar:n:2].transpose(0, 2, 1)
                     np.negative(part[:, :, n + mpar::2].transpose(0, 2, 1), out=block[r0:r1].imag)
 
-    # chunks write disjoint rows of out, and each row's numbers do not depend on the split
+    # chunks write disjoint rows of out; the split (by shape, not by thread count) fixes every bit
     run_parallel(rows_of, range(0, height, rows), _fft_workers(height * width * channels))
     return out.view(np.float64)
 
