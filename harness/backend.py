@@ -145,9 +145,9 @@ def pin_blas_to_one_thread() -> None:
     the same. The harness promises the same bytes on any thread setting, so
     BLAS never splits a product; the parallelism is Dr.Jit's thread pool and
     the quadrature's row chunks and column classes (:func:`run_parallel`, a
-    split that depends on the work's shape alone). The libraries loaded now (numpy's BLAS, loaded with this
-    module) are limited through threadpoolctl, and
-    the thread variables are set to 1 for those loaded later (scipy's
+    split that depends on the work's shape alone). The libraries loaded now
+    (numpy's BLAS, loaded with this module) are limited through threadpoolctl,
+    and the thread variables are set to 1 for those loaded later (scipy's
     OpenBLAS) and for child processes.
     """
     from threadpoolctl import threadpool_limits
@@ -164,6 +164,11 @@ def worker_threads() -> int:
     value = os.environ.get(THREADS_ENV, "")
     if value.isdigit() and int(value) > 0:
         return int(value)
+    return usable_cpus()
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask where the OS has one)."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 

@@ -113,7 +113,7 @@ def measure_rates(repeats: int = 5) -> Rates:
     p, q = rng.random((n, n)), rng.random((n, n))
     from threadpoolctl import threadpool_limits
 
-    with threadpool_limits(limits=os.cpu_count() or 1, user_api="blas"):  # the machine's rate, every core
+    with threadpool_limits(limits=backend.usable_cpus(), user_api="blas"):  # the machine's rate, every core
         gemm = 2.0 * n**3 / _best_of(lambda: p @ q, repeats)
 
     count = BANDWIDTH_BYTES // 4

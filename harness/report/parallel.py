@@ -54,8 +54,9 @@ def worker_count(n_points: int, n_figures: int) -> int:
             raise UserError(f"{WORKERS_ENV} must be a whole number, got {value!r}") from None
     if n_points < MIN_POINTS_FOR_POOL or n_figures < 2:
         return 0
-    return min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1),
-               n_figures, 8)
+    from ..backend import usable_cpus
+
+    return min(usable_cpus(), n_figures, 8)
 
 
 class FigurePool:
