@@ -7,6 +7,7 @@ is checked here before any kernel is built.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 
@@ -80,6 +81,82 @@ def _apply_thread_count() -> None:
     import drjit as dr
 
     dr.set_thread_count(count)
+
+
+@functools.lru_cache(maxsize=None)
+def drjit_core_function(name: str, restype, argtypes: tuple):
+    """A function of drjit-core's public C API (``jit.h``) by its Itanium-mangled name, through ctypes; or None.
+
+    Dr.Jit's Python layer does not expose every setting of its LLVM back-end;
+    these are looked up in the ``libdrjit-core`` that Dr.Jit itself loaded.
+    None where the library or the name is missing (another Dr.Jit build): the
+    callers then leave Dr.Jit's default in place.
+    """
+    import ctypes
+
+    import drjit as dr
+
+    try:
+        function = getattr(ctypes.CDLL(os.path.join(os.path.dirname(dr.__file__), "libdrjit-core.so")), name)
+    except (OSError, AttributeError):
+        return None
+    function.restype, function.argtypes = restype, list(argtypes)
+    return function
+
+
+LLVM_WIDE_LANES = 16  # float32 lanes: one 64-byte cache line per vector
+
+
+def _llvm_target_functions():
+    """drjit-core's vector width, target CPU and features getters and its ``jit_llvm_set_target``, or None."""
+    import ctypes
+
+    functions = (drjit_core_function("_Z21jit_llvm_vector_widthv", ctypes.c_uint32, ()),
+                 drjit_core_function("_Z19jit_llvm_target_cpuv", ctypes.c_char_p, ()),
+                 drjit_core_function("_Z24jit_llvm_target_featuresv", ctypes.c_char_p, ()),
+                 drjit_core_function("_Z19jit_llvm_set_targetPKcS0_j", None,
+                                     (ctypes.c_char_p, ctypes.c_char_p, ctypes.c_uint32)))
+    return None if None in functions else functions
+
+
+def llvm_vector_width() -> int:
+    """The float32 lanes of Dr.Jit's LLVM kernels compiled now (0 where drjit-core's getter is not found)."""
+    functions = _llvm_target_functions()
+    return int(functions[0]()) if functions else 0
+
+
+@contextlib.contextmanager
+def wide_llvm_vectors(lanes: int = LLVM_WIDE_LANES):
+    """Compile the LLVM kernels evaluated inside the block with vectors of at least ``lanes`` lanes.
+
+    Dr.Jit sizes its vectors to the CPU's registers: 8 float32 lanes with
+    AVX2. Its kernels write their outputs with non-temporal stores, and a
+    vector of 8 floats fills half a cache line, so a kernel with a few
+    hundred instructions between its stores (the SH shading) sends
+    half-lines to memory. At 16 lanes (two registers an operation: the
+    "multiple of the hardware register size" that ``jit_llvm_set_target``
+    documents) every store is a whole line. Measured on this project's AMD
+    EPYC machine (AVX2), 1920 x 1080 normals, two threads, 16 against 8
+    lanes: shading L2 2.8-3.6 against 4.8-5.1 ms, L4 6.6-7.7 against
+    12.3-13.2 ms, L8 13.7-14.2 against 15.5-17.3 ms, the same bits (each
+    lane computes alone). Not for every kernel: the exact reference's took
+    1.0-1.7 s against 0.74-1.0 s, and Mitsuba's ray casts give other bits.
+    A CPU whose registers already hold ``lanes`` floats (AVX-512), the CUDA
+    back-end and a Dr.Jit build without these functions are left as they are.
+    """
+    functions = _llvm_target_functions() if not ensure_variant().startswith("cuda") else None
+    before = functions[0]() if functions else 0
+    if not 0 < before < lanes:
+        yield
+        return
+    _, cpu, features, set_target = functions
+    # the c_char_p results are bytes copies: jit_llvm_set_target frees the strings it held
+    target = (cpu(), features())
+    set_target(*target, lanes)
+    try:
+        yield
+    finally:
+        set_target(*target, before)
 
 
 @functools.lru_cache(maxsize=None)

@@ -99,6 +99,18 @@ def test_sphericart_thread_setting_is_recorded(results):
         assert any("best thread setting: BLAS 1, OpenMP" in note for note in case["notes"]), case["id"]
 
 
+def test_shading_is_judged_against_sphericart_at_its_best(results):
+    """Every shading case timed beside sphericart gets the 'ahead of sphericart' target, met iff the ratio is >= 5."""
+    shade = [c for c in results["cases"] if c["kind"] == "shade" and "sphericart" in c["implementations"]]
+    if not shade:
+        pytest.skip("sphericart not installed (the bench extra)")
+    targets = {t["case"]: t for t in results["targets"] if "ahead of sphericart" in t.get("target", "")}
+    assert set(targets) == {c["id"] for c in shade}
+    for c in shade:
+        assert targets[c["id"]]["ratio"] == pytest.approx(c["ratios_to_ours"]["sphericart"])
+        assert targets[c["id"]]["met"] == (c["ratios_to_ours"]["sphericart"] >= 5.0)
+
+
 def test_mc_floor_targets_are_listed(results):
     mc = [t for t in results["targets"] if t.get("target") == "within 5x of its floor"]
     assert len(mc) == 2 and all(t["measured_over_floor"] > 0 for t in mc)
@@ -164,3 +176,18 @@ def test_report_plots_the_cost_scaling_when_bench_json_has_it():
     doc = {"scaling": cost_scaling(degrees=(2, 4), sizes=((16, 32), (32, 64)), degree_map=(16, 32), size_degree=2,
                                    repeats=1)}
     assert scaling_plot(doc)[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_printed_targets_count_and_list_the_relative_and_missed_ones():
+    from harness.bench.results import _target_lines
+
+    targets = [{"case": "a", "target": "at or ahead of ducc0 (ducc0 / ours >= 1)", "ratio": 0.8, "met": False},
+               {"case": "b", "target": ">= 10x faster than numpy", "ratio": 30.0, "met": True},
+               {"case": "c", "target": ">= 10x faster than numpy", "ratio": 3.0, "met": False},
+               {"case": "d", "target": "within 5x of its floor", "measured_over_floor": 4.0, "met": True},
+               {"case": "e", "target_s": 0.01, "median_s": 0.02, "met": False}]
+    lines = _target_lines(targets)
+    assert lines[0] == "targets: 2 of 5 met"
+    listed = [line.split()[0] for line in lines[1:]]
+    assert listed == ["a", "c", "d"]  # b met and not relative: left out; e is a time target (the table's column)
+    assert "ratio 0.80 MISSED" in lines[1] and "4.0x its floor met" in lines[3]

@@ -148,6 +148,35 @@ def test_numpy_and_drjit_entry_points_give_identical_numbers(variant, rng):
     np.testing.assert_array_equal(np.asarray(shaded).T, shade_lambertian(n, c, albedo))
 
 
+@pytest.mark.parametrize("degree", [2, 8])
+def test_wide_vectors_shade_the_same_bits_and_leave_the_width_as_it_was(variant, rng, degree):
+    """eval_wide's kernels (16 lanes or more) give the bits of the native width's; the width comes back after."""
+    import drjit as dr
+
+    from harness import backend
+    from harness.sh import shade_lambertian_dr
+
+    native = backend.llvm_vector_width()
+    if native == 0 or variant.startswith("cuda"):
+        pytest.skip("drjit-core's LLVM target functions not found, or not the LLVM back-end")
+    m = backend.array_types()
+    n = random_directions(rng, 1237).astype(np.float32)  # not a multiple of any width: a partial packet
+    c = rng.normal(size=(n_coefficients(degree), 3))
+    albedo = rng.uniform(0.1, 0.9, (1237, 3)).astype(np.float32)
+    normals_dr = m.Array3f(*(m.Float(np.ascontiguousarray(n[:, k])) for k in range(3)))
+    albedo_dr = m.Array3f(*(m.Float(np.ascontiguousarray(albedo[:, k])) for k in range(3)))
+    shaded = shade_lambertian_dr(normals_dr, c, albedo_dr)
+    dr.eval(shaded)
+    expected = np.asarray(shaded)
+    for lanes in (16, 2 * native):  # 2 x native: wider than the registers on any CPU
+        with backend.wide_llvm_vectors(lanes):
+            assert backend.llvm_vector_width() == max(native, lanes)
+            wide = shade_lambertian_dr(normals_dr, c, albedo_dr)
+            dr.eval(wide)
+        assert backend.llvm_vector_width() == native
+        np.testing.assert_array_equal(np.asarray(wide), expected)
+
+
 def test_shading_equals_albedo_over_pi_times_irradiance(variant, rng):
     from harness.sh import irradiance, shade_lambertian
 

@@ -62,3 +62,33 @@ def test_importance_table_is_the_maps_own():
     assert not np.array_equal(fresh[1], other[1])
     prob, *_ = mc._cell_distribution(second)
     np.testing.assert_array_equal(prob, mc._compute_cell_distribution(second)[0])
+
+
+def test_a_ctrl_c_while_scipy_loads_the_sobol_direction_numbers_is_held_not_lost(monkeypatch):
+    """scipy loads its Sobol' direction numbers in a Cython noexcept function: a KeyboardInterrupt there is
+    swallowed and every point comes out the same. The draw holds Ctrl-C, so the points are right and the
+    interrupt arrives when the draw is done; the SIGINT handler is the one in force before."""
+    import os
+    import signal
+
+    _sobol = pytest.importorskip("scipy.stats._sobol")
+    if not (hasattr(_sobol, "_poly_dict") and hasattr(_sobol, "_vinit_dict")):
+        pytest.skip("this scipy keeps its direction numbers elsewhere")
+    expected = mc._sobol_points(64, np.random.default_rng(3))
+    assert len(np.unique(expected, axis=0)) == 64
+    monkeypatch.setattr(_sobol, "_poly_dict", {})  # as in a fresh process: the numbers are loaded again
+    monkeypatch.setattr(_sobol, "_vinit_dict", {})
+    load = np.load
+
+    def load_and_press_ctrl_c(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)  # Python runs the handler at the next bytecode, still inside the load
+        return load(*args, **kwargs)
+
+    monkeypatch.setattr(np, "load", load_and_press_ctrl_c)
+    handler = signal.getsignal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        mc._sobol_points(64, np.random.default_rng(3))
+    assert signal.getsignal(signal.SIGINT) is handler
+    assert _sobol._poly_dict and _sobol._vinit_dict  # the interrupted call loaded the numbers to the end, and kept them
+    monkeypatch.setattr(np, "load", load)
+    np.testing.assert_array_equal(mc._sobol_points(64, np.random.default_rng(3)), expected)  # with those numbers

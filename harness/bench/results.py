@@ -10,6 +10,7 @@ from .suite import CaseResult
 
 SCHEMA = "shbench-bench"
 SCHEMA_VERSION = 1
+SHADE_AHEAD_OF_SPHERICART = 5.0  # issue 16: shading stays 5-10x ahead of sphericart + numpy at its best thread setting
 
 
 @dataclass
@@ -51,6 +52,11 @@ class BenchResult:
                 ratio = c.ratios()["ducc0"]
                 out.append({"case": c.id, "target": "at or ahead of ducc0 (ducc0 / ours >= 1)", "ratio": ratio,
                             "met": ratio >= 1.0})
+        for c in self.cases:
+            if c.kind == "shade" and "sphericart" in c.timings:
+                ratio = c.ratios()["sphericart"]
+                out.append({"case": c.id, "target": f">= {SHADE_AHEAD_OF_SPHERICART:g}x ahead of sphericart at its best",
+                            "ratio": ratio, "met": ratio >= SHADE_AHEAD_OF_SPHERICART})
         for c in self.cases:
             if c.kind == "mc" and c.floor is not None:
                 over = c.ours.median_s / c.floor.seconds(self.rates)
@@ -111,6 +117,21 @@ def _ms(seconds: float) -> str:
     return f"{ms:.2f}"
 
 
+def _target_lines(targets: list[dict]) -> list[str]:
+    """'targets: n of m met', then each relative target (ducc0, sphericart, floor) and every missed ratio target
+    (the time targets show in the table's target column)."""
+    lines = [f"targets: {sum(t['met'] for t in targets)} of {len(targets)} met"]
+    for t in targets:
+        if "target" not in t:
+            continue
+        relative = any(word in t["target"] for word in ("ducc0", "sphericart", "floor"))
+        if t["met"] and not relative:
+            continue
+        value = (f"{t['measured_over_floor']:.1f}x its floor" if "measured_over_floor" in t else f"ratio {t['ratio']:.2f}")
+        lines.append(f"  {t['case']:<34} {t['target']}: {value} {'met' if t['met'] else 'MISSED'}")
+    return lines
+
+
 def format_table(result: BenchResult) -> str:
     """Fixed-width table: one line per implementation, times in ms, ratios to ours."""
     head = (f"{'case':<34} {'implementation':<21} {'median ms':>10} {'min ms':>9} {'n':>3} "
@@ -142,6 +163,7 @@ def format_table(result: BenchResult) -> str:
     lines.append(f"measured rates: float32 {r.float32_flops / 1e9:.0f} GFLOP/s (Dr.Jit FMA), "
                  f"float64 GEMM {r.float64_gemm_flops / 1e9:.0f} GFLOP/s (numpy), "
                  f"stream {r.bandwidth / 1e9:.0f} GB/s (Dr.Jit)")
+    lines.extend(_target_lines(result.targets()))
     if result.memory_check is not None:
         mc = result.memory_check
         if "peak_rss_bytes" in mc:

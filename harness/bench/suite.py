@@ -181,14 +181,6 @@ def _array3f(m, values: np.ndarray):
     return out
 
 
-def _finish(value):
-    import drjit as dr
-
-    dr.eval(value)
-    dr.sync_thread()
-    return value
-
-
 # ----------------------------------------------------------------------- cases
 @dataclass(frozen=True)
 class Case:
@@ -310,7 +302,7 @@ def _mc_case(case: Case, sphericart: bool):
 def _shade_case(case: Case, sphericart: bool):
     from .. import backend
     from ..projection.quadrature import project_latlong
-    from ..sh.evaluate import shade_lambertian, shade_lambertian_dr
+    from ..sh.evaluate import eval_wide, shade_lambertian, shade_lambertian_dr
     from . import baselines
 
     p = case.params
@@ -322,11 +314,12 @@ def _shade_case(case: Case, sphericart: bool):
     normals, albedo = _normals(n), _albedo(n)
     normals_dr, albedo_dr = _array3f(m, normals), _array3f(m, albedo)
     impl = {
-        "ours": lambda: _finish(shade_lambertian_dr(normals_dr, coefficients, albedo_dr)),
+        "ours": lambda: eval_wide(shade_lambertian_dr(normals_dr, coefficients, albedo_dr)),
         "ours_numpy_io": lambda: shade_lambertian(normals, coefficients, albedo),
         "numpy": lambda: baselines.shade(normals, coefficients, albedo),
     }
-    notes = ["ours: normals and albedo already in Dr.Jit (a G-buffer), Array3f out; "
+    notes = ["ours: normals and albedo already in Dr.Jit (a G-buffer), Array3f out, evaluated by "
+             f"harness.sh.evaluate.eval_wide ({backend.llvm_vector_width()} lanes natively); "
              "ours_numpy_io: numpy (N,3) in and out; numpy/sphericart: float32 basis"]
     if sphericart:
         basis = baselines.SphericartBasis(L)

@@ -78,6 +78,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import math
+import signal
 import threading
 import warnings
 import weakref
@@ -120,13 +121,46 @@ def _stratified(n, rng):
     return _sphere_from_unit_square(u[:, 0], u[:, 1]), np.full(n, 1.0 / (4.0 * np.pi))
 
 
-def _sobol(n, rng):
+@contextlib.contextmanager
+def _ctrl_c_held():
+    """Hold a Ctrl-C (SIGINT) that arrives inside the block; deliver it, to the handler in force before, at its end.
+
+    scipy's Sobol' engine loads its direction numbers once per process inside
+    a Cython ``noexcept`` function (``_initialize_v``, scipy 1.17): a
+    KeyboardInterrupt raised there is printed as ignored, the run goes on, and
+    every point of the sequence is the same point. A sweep interrupted at that
+    moment kept a Sobol' unit whose N = 100 and N = 1000 rows were both the
+    estimate of one repeated sample (seen once in CI's Ctrl-C-and-resume
+    test). Only the main thread runs Python's signal handlers, so elsewhere
+    the block needs no holding.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(frame))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if received:
+        if callable(previous):
+            previous(signal.SIGINT, received[0])
+        elif previous != signal.SIG_IGN:  # SIG_DFL, or a handler not installed from Python
+            raise KeyboardInterrupt
+
+
+def _sobol_points(n, rng) -> np.ndarray:
+    """The first ``n`` points (n, 2) of an Owen-scrambled Sobol' sequence (scipy) scrambled by ``rng``."""
     from scipy.stats import qmc
 
-    engine = qmc.Sobol(d=2, scramble=True, rng=rng)
-    with warnings.catch_warnings():
+    with _ctrl_c_held(), warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # balance properties need N = 2^k
-        u = engine.random(n)
+        return qmc.Sobol(d=2, scramble=True, rng=rng).random(n)
+
+
+def _sobol(n, rng):
+    u = _sobol_points(n, rng)
     return _sphere_from_unit_square(u[:, 0], u[:, 1]), np.full(n, 1.0 / (4.0 * np.pi))
 
 
@@ -235,12 +269,7 @@ def _unit_square(sampler: str, n: int, rng):
         rest = rng.random((n - m * m, 2))
         return np.concatenate([grid, rest]) if m * m < n else grid
     if sampler == "sobol":
-        from scipy.stats import qmc
-
-        engine = qmc.Sobol(d=2, scramble=True, rng=rng)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # balance properties need N = 2^k
-            return engine.random(n)
+        return _sobol_points(n, rng)
     raise ValueError(f"sampler {sampler!r} does not map the unit square uniformly")
 
 
@@ -463,28 +492,14 @@ def _segment_sums(env, degree, starts, ends, *, unit_square=None, directions=Non
     return _pack_rows(m, acc)
 
 
-@functools.lru_cache(maxsize=None)
 def _llvm_block_size_functions():
-    """drjit-core's ``jit_llvm_block_size`` / ``jit_llvm_set_block_size`` (public C++ API, jit.h), or None.
-
-    Dr.Jit's Python layer does not expose them; they are looked up by their
-    (Itanium-mangled) names in the library Dr.Jit itself loads. None where
-    they are missing (another Dr.Jit build): the kernel then runs with
-    Dr.Jit's default work split, same results.
-    """
+    """drjit-core's ``jit_llvm_block_size`` / ``jit_llvm_set_block_size`` (:func:`harness.backend.drjit_core_function`),
+    or None where they are missing: the kernel then runs with Dr.Jit's default work split, same results."""
     import ctypes
-    import os
 
-    import drjit as dr
-
-    try:
-        lib = ctypes.CDLL(os.path.join(os.path.dirname(dr.__file__), "libdrjit-core.so"))
-        get, put = lib._Z19jit_llvm_block_sizev, lib._Z23jit_llvm_set_block_sizej
-    except (OSError, AttributeError):
-        return None
-    get.restype, get.argtypes = ctypes.c_uint32, []
-    put.restype, put.argtypes = None, [ctypes.c_uint32]
-    return get, put
+    get = backend.drjit_core_function("_Z19jit_llvm_block_sizev", ctypes.c_uint32, ())
+    put = backend.drjit_core_function("_Z23jit_llvm_set_block_sizej", None, (ctypes.c_uint32,))
+    return None if get is None or put is None else (get, put)
 
 
 @contextlib.contextmanager

@@ -302,15 +302,15 @@ def _escape_basis(d, esc: np.ndarray, degree: int) -> np.ndarray:
     wavefront, no transposed copy; the same float32 values as evaluating it on
     the whole wavefront).
     """
-    import drjit as dr
     import mitsuba as mi
 
     from ..sh.basis import sh_basis_dr
+    from ..sh.evaluate import eval_wide
 
     compact = mi.Vector3f(*(mi.Float(np.take(c.numpy(), esc, out=backend.aligned_empty(esc.size, np.float32)))
                             for c in (d.x, d.y, d.z)))  # one copy each, straight into aligned memory
     terms = sh_basis_dr(compact, degree)
-    dr.eval(*terms)
+    eval_wide(*terms)  # K outputs a lane: whole-line stores (3-6x faster on AVX2, the same bits)
     return np.stack([t.numpy() for t in terms])
 
 

@@ -26,9 +26,9 @@ def coefficient_values(coefficients) -> np.ndarray:
 
 
 def _to_numpy(channels) -> np.ndarray:
-    import drjit as dr
+    from ..sh.evaluate import eval_wide
 
-    dr.eval(*channels)
+    eval_wide(*channels)
     return np.stack([np.asarray(c, dtype=np.float32) for c in channels], axis=-1)
 
 

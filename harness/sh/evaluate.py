@@ -15,6 +15,11 @@ Two ways in:
   transpose: the kernel gathers x, y, z at stride 3), and the channels are
   copied once into channel-major numpy storage, returned as an (N, C) view.
 
+The numpy functions compile their kernel with vectors of a whole cache line
+(:func:`eval_wide`, :func:`harness.backend.wide_llvm_vectors`); a caller of
+the Dr.Jit functions evaluates their results with :func:`eval_wide` to get
+the same.
+
 How the sum is arranged (m-major, the order of the recurrence): for each m the
 kernel accumulates ``P_c = sum_l k_l c_{l,m,c} q_l^m(z)`` and the matching
 sine sum, then adds ``Re (x + i y)^m P_c + Im (x + i y)^m Q_c``; that is one
@@ -151,7 +156,7 @@ def shade_lambertian_dr(normals, coefficients, albedo):
 
     Returns
     -------
-    Array3f (N,) [W m^-2 sr^-1], traced (call ``dr.eval`` on it).
+    Array3f (N,) [W m^-2 sr^-1], traced (evaluate it with :func:`eval_wide`, or ``dr.eval``).
     """
     import drjit as dr
 
@@ -176,15 +181,23 @@ def _components(m, directions):
     return _interleaved_components(m, directions)
 
 
-def _channel_major_numpy(m, channels, n: int) -> np.ndarray:
-    """Evaluate C traced Floats of width N in one kernel; return an (N, C) view of (C, N) numpy storage."""
+def eval_wide(*values) -> None:
+    """``dr.eval(*values)`` and wait, the kernel compiled with vectors of at least a cache line
+    (:func:`harness.backend.wide_llvm_vectors`: 16 float32 lanes on an AVX2 CPU instead of 8; the same bits,
+    whole-line stores)."""
     import drjit as dr
 
+    with backend.wide_llvm_vectors():
+        dr.eval(*values)
+    dr.sync_thread()  # the LLVM back-end runs kernels asynchronously
+
+
+def _channel_major_numpy(m, channels, n: int) -> np.ndarray:
+    """Evaluate C traced Floats of width N in one kernel; return an (N, C) view of (C, N) numpy storage."""
     # One kernel with C outputs, then one copy per channel into one buffer.
     # (Scattering the channels into one Dr.Jit buffer launches a kernel per
     # scatter, each recomputing the sum; an Array3f conversion copies too.)
-    dr.eval(*channels)
-    dr.sync_thread()  # the LLVM back-end runs kernels asynchronously
+    eval_wide(*channels)
     out = np.empty((len(channels), n), np.float32)
     for c, value in enumerate(channels):
         out[c] = value.numpy()
