@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
+import threading
 
 import numpy as np
 
@@ -249,20 +250,52 @@ def usable_cpus() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
+_POOLS: dict = {}
+_POOLS_LOCK = threading.Lock()
+_POOL_WORKER = threading.local()
+
+
+def _mark_pool_worker() -> None:
+    _POOL_WORKER.active = True
+
+
+def _forget_pools() -> None:  # a forked child inherits the pools' objects, not their threads
+    _POOLS.clear()
+
+
+os.register_at_fork(after_in_child=_forget_pools)
+
+
+def _pool(threads: int):
+    """The process's persistent pool of ``threads`` worker threads (made on first use, kept).
+
+    A fresh ``ThreadPoolExecutor`` per call starts its threads every call: on
+    this 2-vCPU machine that made two workers slower than one for the
+    quadrature's row stage (1024 x 512, L128: 5.8-6.1 against 5.2-5.3 ms),
+    while a kept pool gives 3.3-3.8 ms.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    with _POOLS_LOCK:
+        pool = _POOLS.get(threads)
+        if pool is None:
+            pool = _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="shbench-worker",
+                                                        initializer=_mark_pool_worker)
+        return pool
+
+
 def run_parallel(function, items, threads: int) -> None:
     """``function(item)`` for every item, on up to ``threads`` Python threads (numpy and BLAS release the
-    GIL); the calls must write disjoint outputs. One thread: in order, in this thread."""
+    GIL); the calls must write disjoint outputs. One thread, or a call from inside a worker (no nested
+    waits on the same pool): in order, in this thread. The first exception is raised here."""
     items = list(items)
     threads = min(threads, len(items))
-    if threads <= 1:
+    if threads <= 1 or getattr(_POOL_WORKER, "active", False):
         for item in items:
             function(item)
         return
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(threads) as pool:
-        for _ in pool.map(function, items):
-            pass
+    for _ in _pool(threads).map(function, items):
+        pass
 
 
 def aligned_empty(shape, dtype, alignment: int = 64) -> np.ndarray:

@@ -91,6 +91,57 @@ def test_fft_rows_over_threads_give_the_bytes_of_one_thread(rng, monkeypatch):
     np.testing.assert_allclose(results[0], dft, rtol=0, atol=1e-12 * np.abs(dft).max())
 
 
+def test_legendre_fourier_stacks_in_depth_groups_equal_one_stack_per_class(rng, monkeypatch):
+    """Grouping a class's m by depth (less zero padding) changes only the rounding of the projection."""
+    bitmap = rng.uniform(0, 1, (64, 128, 3))
+    caches = (quadrature._fourier_batched, quadrature._column_plan)
+    results = {}
+    for group_degree in (1000, 8, 3):  # one group per class; 5 groups; 8 (the most)
+        monkeypatch.setattr(quadrature, "FOURIER_GROUP_DEGREE", group_degree)
+        for cache in caches:
+            cache.cache_clear()
+        results[group_degree] = quadrature.project_latlong(bitmap, 40)
+        groups = {len(batch[2]) for batch in quadrature._fourier_batched(40).values() if batch is not None}
+        assert groups == {min(8, max(1, 40 // group_degree))}
+    for cache in caches:
+        cache.cache_clear()
+    one = results[1000]
+    for grouped in (results[8], results[3]):
+        np.testing.assert_allclose(grouped, one, rtol=0, atol=FLOAT64_SUMS * np.abs(one).max())
+
+
+def test_run_parallel_keeps_its_pool_runs_nested_calls_in_place_and_raises():
+    """The worker threads are kept between calls; a call from a worker runs there (no wait on its own
+    pool); every item is done once; an item's exception reaches the caller."""
+    import threading
+
+    from harness import backend
+
+    seen = []
+    backend.run_parallel(lambda i: seen.append((i, threading.current_thread().name)), range(8), 2)
+    again = []
+    backend.run_parallel(lambda i: again.append(threading.current_thread().name), range(8), 2)
+    assert sorted(i for i, _ in seen) == list(range(8))
+    workers = {name for _, name in seen} | set(again)
+    assert all(name.startswith("shbench-worker") for name in workers)
+    assert workers <= {t.name for t in threading.enumerate()}  # still alive: the same pool served both calls
+    nested = []
+
+    def outer(i):
+        backend.run_parallel(lambda j: nested.append((i, j, threading.current_thread().name)), range(3), 2)
+
+    backend.run_parallel(outer, range(4), 2)
+    assert sorted((i, j) for i, j, _ in nested) == [(i, j) for i in range(4) for j in range(3)]
+    assert all(name.startswith("shbench-worker") for _, _, name in nested)
+
+    def fail(i):
+        if i == 5:
+            raise ValueError("item 5")
+
+    with pytest.raises(ValueError, match="item 5"):
+        backend.run_parallel(fail, range(8), 2)
+
+
 @pytest.mark.parametrize("height,degree", [(2, 3), (17, 8), (256, 16)])
 def test_column_weights_equal_dense_basis_version(height, degree):
     fast = quadrature.column_weights(height, degree)

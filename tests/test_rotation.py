@@ -270,3 +270,18 @@ def test_batched_j_product_equals_the_band_by_band_dense_product(rng):
     expected_t = np.concatenate([j.T @ x[l * l:(l + 1) ** 2] for l, j in enumerate(dense)])
     np.testing.assert_allclose(_j_product(x, degree), expected, rtol=0, atol=1e-14)
     np.testing.assert_allclose(_j_product(x, degree, transpose=True), expected_t, rtol=0, atol=1e-14)
+
+
+def test_j_product_shared_among_threads_gives_the_bytes_of_one_thread(rng, monkeypatch):
+    """From J_PARALLEL_MIN_DEGREE on the parts are split among the worker threads: same bits on 1, 2, 3."""
+    from harness.sh import rotation
+
+    monkeypatch.setattr(rotation, "J_PARALLEL_MIN_DEGREE", 1)
+    degree = 37
+    x = rng.standard_normal((n_coefficients(degree), 3))
+    results = []
+    for threads in ("1", "2", "3"):
+        monkeypatch.setenv("SHBENCH_THREADS", threads)
+        results.append((rotation._j_product(x, degree), rotation._j_product(x, degree, transpose=True)))
+    for j, jt in results[1:]:
+        assert np.array_equal(j, results[0][0]) and np.array_equal(jt, results[0][1])

@@ -47,10 +47,14 @@ map at degree 8: 3-5 ms against 26 ms for a full-map FFT):
   4096 x 2048, L = 128 (at load 4.6-9; now 0.3 s at load 16) and 69 MB to keep (now 6.5 MB).
 * The row spectra are written straight into the column stage's layout
   (:func:`_row_spectrum`: per row, the even-m then the odd-m complex
-  integrals, ordered (m, channel)), so the equator fold is two whole-array
+  integrals, ordered (channel, m)), so the equator fold is two whole-array
   additions and each class's moments one product on a contiguous column
   range (no gathers; measured at 4096 x 2048, L = 256: the former per-class
-  fancy-index gathers and transposes took as long as the products).
+  fancy-index gathers and transposes took as long as the products). Channel
+  before m keeps numpy's inner loop over m when the FFT's weights are
+  applied (over C = 3 values it was 2.5x slower: 0.65 against 0.26 ms for
+  256 rows of 1024 at L128); the moments are reordered to (m, channel) once
+  per class, on O(L^2) values.
 * The frame change is one :class:`~harness.sh.rotation.SHRotation` per
   ``to_world`` (cached), applied in factored form: O(L^3 C); for the
   identity ``to_world`` its Euler beta is exactly 90 deg, so one J product
@@ -298,38 +302,51 @@ class ColumnWeights:
         return G
 
 
+FOURIER_GROUP_DEGREE = 32  # one depth group of the Legendre Fourier stack per this many degrees (at most 8)
+
+
 @functools.lru_cache(maxsize=4)
 def _fourier_batched(degree: int) -> dict:
-    """Per class of :func:`_legendre_fourier`: its E blocks padded to one (count_m, rows, n_k) stack.
+    """Per class of :func:`_legendre_fourier`: its E blocks padded to stacks, in groups of m.
 
-    Returns ``{(mpar, p): (stack, ks, ms, take, cos_index, sin_take, sin_index)}``:
-    ``stack[i]`` holds m = ms[i]'s rows (zero-padded), so all m of a class are one
-    batched product; ``take`` picks the real rows of the flattened (count_m * rows)
-    result and ``cos_index`` gives their flat coefficient index l (l + 1) + m;
-    ``sin_take`` / ``sin_index`` the same for m > 0 (coefficient l (l + 1) - m).
+    Returns ``{(mpar, p): (ks, ms, groups)}`` with ``groups`` a tuple of
+    ``(i0, i1, stack, take, cos_index, sin_take, sin_index)``: ``stack[i - i0]``
+    holds m = ms[i]'s rows (zero-padded to the group's deepest), so all m of a
+    group are one batched product; ``take`` picks the real rows of the group's
+    flattened (count_m * rows) result and ``cos_index`` gives their flat
+    coefficient index l (l + 1) + m; ``sin_take`` / ``sin_index`` the same for
+    m > 0 (coefficient l (l + 1) - m). An m has (L - m) / 2 rows, so one stack
+    of a class would be half padding (the stacks are O(L^3): 8.2 MiB at L128);
+    groups of consecutive m (:data:`FOURIER_GROUP_DEGREE`) cut it to 1/(2 G).
     """
     out = {}
+    n_groups = max(1, min(8, degree // FOURIER_GROUP_DEGREE))
+    cat = (lambda parts: np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64))
     for key, (E, ks, ms, offsets) in _legendre_fourier(degree).items():
         mpar, p = key
         if not len(ms):
             out[key] = None
             continue
         counts = [len(range(m + p, degree + 1, 2)) for m in ms]
-        depth = max(counts)
-        stack = np.zeros((len(ms), depth, len(ks)))
-        take, cos_index, sin_take, sin_index = [], [], [], []
-        for i, (m, o, c) in enumerate(zip(ms, offsets, counts)):
-            stack[i, :c] = E[o:o + c]
-            l = np.arange(m + p, degree + 1, 2)
-            rows = i * depth + np.arange(c)
-            take.append(rows)
-            cos_index.append(l * (l + 1) + m)
-            if m > 0:
-                sin_take.append(rows)
-                sin_index.append(l * (l + 1) - m)
-        cat = (lambda parts: np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64))
-        stack.setflags(write=False)
-        out[key] = (stack, ks, ms, cat(take), cat(cos_index), cat(sin_take), cat(sin_index))
+        bounds = sorted({len(ms) * g // n_groups for g in range(n_groups + 1)})
+        groups = []
+        for i0, i1 in zip(bounds[:-1], bounds[1:]):
+            depth = max(counts[i0:i1])
+            stack = np.zeros((i1 - i0, depth, len(ks)))
+            take, cos_index, sin_take, sin_index = [], [], [], []
+            for i in range(i0, i1):
+                m, o, c = ms[i], offsets[i], counts[i]
+                stack[i - i0, :c] = E[o:o + c]
+                l = np.arange(m + p, degree + 1, 2)
+                rows = (i - i0) * depth + np.arange(c)
+                take.append(rows)
+                cos_index.append(l * (l + 1) + m)
+                if m > 0:
+                    sin_take.append(rows)
+                    sin_index.append(l * (l + 1) - m)
+            stack.setflags(write=False)
+            groups.append((i0, i1, stack, cat(take), cat(cos_index), cat(sin_take), cat(sin_index)))
+        out[key] = (ks, ms, tuple(groups))
     return out
 
 
@@ -455,9 +472,9 @@ def _class_offsets(degree: int) -> tuple[int, int]:
 def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.ndarray:
     """(H, 2 C (L+1)) float64: the exact row integrals of :func:`_row_transform`, in the column stage's layout.
 
-    Row j holds two blocks, even m then odd m; block mpar is (n_mpar, C) complex,
-    ``[i, c] = int row_j,c(phi) e^{-i m phi} dphi`` with m = mpar + 2 i, i.e. the
-    pairs (cos integral, minus the sin integral) ordered (m, channel, part). So
+    Row j holds two blocks, even m then odd m; block mpar is (C, n_mpar) complex,
+    ``[c, i] = int row_j,c(phi) e^{-i m phi} dphi`` with m = mpar + 2 i, i.e. the
+    pairs (cos integral, minus the sin integral) ordered (channel, m, part). So
     every class of the column stage reads one contiguous column range of this matrix.
     """
     height, width, channels = bitmap.shape
@@ -470,12 +487,12 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
     if method not in ("dft", "fft"):
         raise ValueError(f"method must be 'auto', 'dft' or 'fft', got {method!r}")
     out = np.empty((height, channels * n), dtype=np.complex128)
-    blocks = [out[:, :channels * n0].reshape(height, n0, channels),
-              out[:, channels * n0:].reshape(height, n1, channels)]
+    blocks = [out[:, :channels * n0].reshape(height, channels, n0),
+              out[:, channels * n0:].reshape(height, channels, n1)]
     rows = _chunk_rows(height, width * channels)
     if method == "fft":
         factors = _fft_factors(width, degree)
-        parity_factors = [factors[mpar::2, None] for mpar in (0, 1)]
+        parity_factors = [factors[mpar::2] for mpar in (0, 1)]
         bins = width // 2 + 1
 
         def rows_of(r0: int) -> None:  # one chunk of rows, start to end: copy, FFT, weights, class split
@@ -486,8 +503,8 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
                 chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
                 spectrum = _rfft_rows(chunk.reshape(count, width), complexes[: count * bins].reshape(count, bins))
                 spectrum = spectrum.reshape(r1 - r0, channels, bins)
-                for mpar, block in enumerate(blocks):  # weights, class split and (m, C) order in one pass
-                    np.multiply(spectrum[:, :, mpar:n:2].transpose(0, 2, 1), parity_factors[mpar], out=block[r0:r1])
+                for mpar, block in enumerate(blocks):  # weights and class split in one pass
+                    np.multiply(spectrum[:, :, mpar:n:2], parity_factors[mpar], out=block[r0:r1])
     else:
         table = _row_table(width, degree)
         k = table.shape[1]
@@ -502,8 +519,8 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
                                  out=complexes.view(np.float64)[: count * k].reshape(count, k))
                 part = part.reshape(r1 - r0, channels, k)
                 for mpar, block in enumerate(blocks):
-                    block[r0:r1].real = part[:, :, mpar:n:2].transpose(0, 2, 1)
-                    np.negative(part[:, :, n + mpar::2].transpose(0, 2, 1), out=block[r0:r1].imag)
+                    block[r0:r1].real = part[:, :, mpar:n:2]
+                    np.negative(part[:, :, n + mpar::2], out=block[r0:r1].imag)
 
     # chunks write disjoint rows of out; the split (by shape, not by thread count) fixes every bit
     run_parallel(rows_of, range(0, height, rows), _fft_workers(height * width * channels))
@@ -535,7 +552,7 @@ def _row_transform(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.
     spectrum = _row_spectrum(bitmap, degree, method).view(np.complex128)
     out = np.empty((height, channels, 2 * n))
     for mpar, (start, count) in enumerate(((0, n0), (channels * n0, n1))):
-        block = spectrum[:, start:start + channels * count].reshape(height, count, channels).transpose(0, 2, 1)
+        block = spectrum[:, start:start + channels * count].reshape(height, channels, count)
         out[:, :, mpar:n:2] = block.real
         out[:, :, n + mpar::2] = -block.imag
     return out
@@ -563,28 +580,33 @@ def _world_rotation(matrix_bytes: bytes) -> SHRotation:
 def _column_plan(height: int, degree: int, channels: int) -> tuple:
     """Per class (mpar, p) of (H, L): what :func:`project_latlong_polar` reads, prepared once (read-only).
 
-    ``(parity, start, width, table, stack, cos_src, cos_dst, sin_src, sin_dst)``: the class's
-    columns ``start:start + width`` of the folded :func:`_row_spectrum` (its m, in order), its
-    moment table (contiguous, rows ks), the batched Legendre Fourier stack of :func:`_fourier_batched`
-    and flat indices from the stack's product (m * rows, (C, part)) into the flat ((L+1)^2, C)
-    result (a row-wise fancy index moves only C values per row: 10x slower at L = 256).
+    ``(parity, start, width, count, table, groups)``: the class's columns ``start:start + width`` of the
+    folded :func:`_row_spectrum` (the block of its m parity: (C, m, part); the class's m are its first
+    ``count``), its moment table (contiguous, rows ks) and per
+    group of m of :func:`_fourier_batched` ``(i0, i1, stack, cos_src, cos_dst, sin_src, sin_dst)``:
+    the group's Legendre Fourier stack and flat indices from its product (m * rows, (C, part)) into
+    the flat ((L+1)^2, C) result (a row-wise fancy index moves only C values per row: 10x slower at
+    L = 256).
     """
     t_cos, t_sin = _column_weights_by_m(height, degree).tables
-    n0, _ = _class_offsets(degree)
+    n_by_parity = _class_offsets(degree)  # a block holds every m of its parity; a class reads its first len(ms)
+    c = np.arange(channels)[None, :]
     plan = []
     for (mpar, parity), batch in _fourier_batched(degree).items():
         if batch is None:
             continue
-        stack, ks, ms, take, cos_index, sin_take, sin_index = batch
+        ks, ms, fourier_groups = batch
         table = np.ascontiguousarray((t_cos if mpar else t_sin)[ks])  # (n_k, J)
         table.setflags(write=False)
-        start = mpar * 2 * channels * n0
-        c = np.arange(channels)[None, :]
-        flat = [(take[:, None] * 2 * channels + 2 * c).ravel(), (cos_index[:, None] * channels + c).ravel(),
-                (sin_take[:, None] * 2 * channels + 2 * c + 1).ravel(), (sin_index[:, None] * channels + c).ravel()]
-        for index in flat:
-            index.setflags(write=False)
-        plan.append((parity, start, 2 * channels * len(ms), table, stack, *flat))
+        start = mpar * 2 * channels * n_by_parity[0]
+        groups = []
+        for i0, i1, stack, take, cos_index, sin_take, sin_index in fourier_groups:
+            flat = [(take[:, None] * 2 * channels + 2 * c).ravel(), (cos_index[:, None] * channels + c).ravel(),
+                    (sin_take[:, None] * 2 * channels + 2 * c + 1).ravel(), (sin_index[:, None] * channels + c).ravel()]
+            for index in flat:
+                index.setflags(write=False)
+            groups.append((i0, i1, stack, *flat))
+        plan.append((parity, start, 2 * channels * n_by_parity[mpar], len(ms), table, tuple(groups)))
     return tuple(plan)
 
 
@@ -596,8 +618,8 @@ def project_latlong_polar(bitmap: np.ndarray, degree: int) -> np.ndarray:
     (``s_j +- s_{H-1-j}``, two additions over the whole spectrum), the theta
     moments of each class (m % 2, (l-m) % 2) are one matrix product on a
     contiguous column range of the fold (all m of the class at once), then
-    one batched product per class with the Legendre Fourier coefficients of
-    all its m (zero-padded to one stack).
+    one batched product per group of m of a class with the Legendre Fourier coefficients of
+    all its m (zero-padded to a few stacks, by depth).
     """
     bitmap = np.asarray(bitmap)
     height, _, channels = bitmap.shape
@@ -613,13 +635,14 @@ def project_latlong_polar(bitmap: np.ndarray, degree: int) -> np.ndarray:
     flat_polar = polar.reshape(-1)
 
     def column_class(entry) -> None:  # the classes write disjoint coefficients
-        parity, start, width, table, stack, cos_src, cos_dst, sin_src, sin_dst = entry
-        moments = table @ folded[parity][:, start:start + width]  # (n_k, len(ms) * 2 C): (m, C, part)
-        count = stack.shape[0]
-        moments = moments.reshape(len(table), count, 2 * channels).transpose(1, 0, 2)  # (m, k, 2C)
-        part = np.matmul(stack, moments).reshape(-1)  # (m * rows, (C, part)), flat
-        flat_polar[cos_dst] = part[cos_src]
-        flat_polar[sin_dst] = -part[sin_src]  # the layout holds minus the sin integral
+        parity, start, width, count, table, groups = entry
+        moments = table @ folded[parity][:, start:start + width]  # (n_k, (C, m, part))
+        moments = moments.reshape(len(table), channels, -1, 2)[:, :, :count].transpose(2, 0, 1, 3)
+        moments = np.ascontiguousarray(moments).reshape(count, len(table), 2 * channels)  # (m, k, (C, part))
+        for i0, i1, stack, cos_src, cos_dst, sin_src, sin_dst in groups:
+            part = np.matmul(stack, moments[i0:i1]).reshape(-1)  # (m * rows, (C, part)), flat
+            flat_polar[cos_dst] = part[cos_src]
+            flat_polar[sin_dst] = -part[sin_src]  # the layout holds minus the sin integral
 
     run_parallel(column_class, plan, worker_threads() if degree >= PARALLEL_MIN_DEGREE else 1)
     return polar

@@ -74,6 +74,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..backend import run_parallel, worker_threads
 from ..conventions import degree_of, n_coefficients, rotation_matrix
 
 __all__ = ["SHRotation", "apply_band_matrices", "band_matrices", "full_matrix", "rotate_coefficients",
@@ -212,6 +213,7 @@ def _j_compact(degree: int) -> list[tuple]:
     return _J_BLOCKS[: degree + 1]
 
 
+J_PARALLEL_MIN_DEGREE = 64  # from this degree on the J product's parts are shared among the worker threads
 J_BATCH_STEP = 8  # parts are padded to a multiple of this size, so that all of a size run as one batched product
 
 
@@ -257,11 +259,18 @@ def _j_product(x: np.ndarray, degree: int, transpose: bool = False) -> np.ndarra
     # fancy indexing of (n, S) rows (measured at L128, C = 3: gathers 0.25 -> 0.08 ms, scatters 0.27 -> 0.09)
     records = np.dtype((np.void, 8 * channels))
     out_records = out.view(records).reshape(-1)
-    for stack, rows, cols in _j_batches(degree):
-        if transpose:
-            stack, rows, cols = stack.transpose(0, 2, 1), cols, rows
-        product = np.matmul(stack, np.take(padded, cols, axis=0))
-        np.put(out_records, rows, product.view(records))
+    batches = _j_batches(degree)
+    threads = worker_threads() if degree >= J_PARALLEL_MIN_DEGREE else 1
+
+    def part_of(share: int) -> None:  # every batch's parts share::threads; the parts write disjoint rows
+        for stack, rows, cols in batches:
+            stack, rows, cols = stack[share::threads], rows[share::threads], cols[share::threads]
+            if transpose:
+                stack, rows, cols = stack.transpose(0, 2, 1), cols, rows
+            product = np.matmul(stack, np.take(padded, cols, axis=0))
+            np.put(out_records, rows, product.view(records))
+
+    run_parallel(part_of, range(threads), threads)
     return out[:size]
 
 
