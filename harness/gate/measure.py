@@ -439,8 +439,6 @@ def run_measurements(config: GateConfig, *, external=None, progress=None) -> Mea
     measurement is made: those judge the harness's own projection, not the
     coefficients brought.
     """
-    from .. import backend
-
     from ..envmap import sanitizing
 
     with sanitizing(config.sanitize):

@@ -96,7 +96,7 @@ UNROLL = 4  # samples per loop iteration in the kernel
 BLOCK_LANES = 64  # lanes (segments) per parallel work unit of the LLVM kernel (a power of two >= 64)
 FROZEN_LIMIT = 256  # recorded kernel configurations kept (kind x degree x map size)
 UNIFORM_MIX = 0.1
-PARALLEL_RNG_MIN = 1 << 19  # doubles per thread below which the uniform draw stays on one thread (a thread start waits for a time slice on a loaded machine: 13 ms at 1e5 samples, load 5)
+PARALLEL_RNG_MIN = 1 << 19  # doubles per thread below which the uniform draw stays on one thread (a fresh thread waited for a time slice on a loaded machine: 13 ms at 1e5 samples, load 5; the draw now runs on backend.run_parallel's kept workers)
 
 
 def _sphere_from_unit_square(u1, u2):
@@ -296,13 +296,7 @@ def _fill_uniform(rng, out: np.ndarray) -> None:
         part.state = rng.bit_generator.state
         part.advance(bounds[t])
         generators.append(np.random.Generator(part))
-    workers = [threading.Thread(target=generators[t].random, kwargs={"out": flat[bounds[t]:bounds[t + 1]]})
-               for t in range(1, threads)]
-    for w in workers:
-        w.start()
-    rng.random(out=flat[:bounds[1]])
-    for w in workers:
-        w.join()
+    backend.run_parallel(lambda t: generators[t].random(out=flat[bounds[t]:bounds[t + 1]]), range(threads), threads)
     rng.bit_generator.advance(flat.size - bounds[1])
 
 

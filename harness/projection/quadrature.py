@@ -75,7 +75,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..backend import run_parallel, worker_threads
-from ..conventions import n_coefficients, sh_index
+from ..conventions import n_coefficients
 from ..sh.basis import recurrence_coefficients
 from ..sh.rotation import SHRotation
 

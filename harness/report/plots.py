@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import math
-from collections import defaultdict
 
 import numpy as np
 

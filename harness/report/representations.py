@@ -105,8 +105,6 @@ def error_vs_floats(rows, scene: str) -> bytes | None:
 
 def representation_table(rows) -> tuple[list, list]:
     """Header and rows: representation, floats, then error per (scene, envmap), then min E / mean E."""
-    from .summary import format_cell  # noqa: F401  (cells are formatted by the HTML table)
-
     reps = _rep_rows(rows)
     groups = list(dict.fromkeys((r["scene"], r["envmap"]) for r in reps))
     names = list(dict.fromkeys(r["representation"] for r in reps))
