@@ -68,6 +68,12 @@ two scalar reads, in-process A/B over 15 rounds: kernel time (Dr.Jit's
 history) ratio 0.958 at 1e5 and at 1e6 samples, wall 0.986 and 0.970; L = 16
 with the sweep's nested N: 0.99-1.00 (a first 9-round wall A/B said 0.91:
 noise).
+On the AMD EPYC machine (2 vCPUs, 1e6 samples, kernel history): 33.8 ms
+as it is, 22.4 ms with the same lookup arithmetic on a 64-texel map, 18.6
+ms without the lookup, 15.9 ms at degree 2; gathering the next iteration's
+texels one iteration ahead (loop-carried, the same bits) gave no gain
+(25.2 against 26.5 ms, then 27.1 against 25.8), so the reads' cost is not
+latency that the loop could hide.
 The kernel is split into work units of :data:`BLOCK_LANES` lanes
 (:func:`_llvm_blocks`) and the uniform draw over threads
 (:func:`_fill_uniform`).
