@@ -222,7 +222,7 @@ def pin_blas_to_one_thread() -> None:
     Legendre-Fourier table at L = 64 among them), while a 2-core Xeon gave
     the same. The harness promises the same bytes on any thread setting, so
     BLAS never splits a product; the parallelism is Dr.Jit's thread pool and
-    the quadrature's row chunks and column classes (:func:`run_parallel`, a
+    the quadrature's row chunks and column classes and the J product (:func:`run_parallel`, a
     split that depends on the work's shape alone). The libraries loaded now
     (numpy's BLAS, loaded with this module) are limited through threadpoolctl,
     and the thread variables are set to 1 for those loaded later (scipy's
@@ -236,9 +236,10 @@ def pin_blas_to_one_thread() -> None:
 
 
 def worker_threads() -> int:
-    """Threads for the numpy work shbench splits itself (the quadrature's row chunks and column classes):
-    ``$SHBENCH_THREADS`` or the CPUs this process may use. Every such split is fixed by the work's shape,
-    so the result's bits never depend on this number."""
+    """Threads for the numpy work shbench splits itself (the quadrature's row chunks and column classes, the
+    SH rotation's J product): ``$SHBENCH_THREADS`` or the CPUs this process may use. Every such split is
+    fixed by the work's shape (the quadrature) or computes each piece alone, one product per J part (the J
+    product), so the result's bits never depend on this number."""
     value = os.environ.get(THREADS_ENV, "")
     if value.isdigit() and int(value) > 0:
         return int(value)
@@ -259,8 +260,11 @@ def _mark_pool_worker() -> None:
     _POOL_WORKER.active = True
 
 
-def _forget_pools() -> None:  # a forked child inherits the pools' objects, not their threads
+def _forget_pools() -> None:
+    """In a forked child: it inherits the pools' objects but not their threads, and the lock maybe held."""
+    global _POOLS_LOCK
     _POOLS.clear()
+    _POOLS_LOCK = threading.Lock()
 
 
 os.register_at_fork(after_in_child=_forget_pools)
@@ -272,7 +276,7 @@ def _pool(threads: int):
     A fresh ``ThreadPoolExecutor`` per call starts its threads every call: on
     this 2-vCPU machine that made two workers slower than one for the
     quadrature's row stage (1024 x 512, L128: 5.8-6.1 against 5.2-5.3 ms),
-    while a kept pool gives 3.3-3.8 ms.
+    while a kept pool gives 2.7-3.8 ms.
     """
     from concurrent.futures import ThreadPoolExecutor
 

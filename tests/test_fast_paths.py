@@ -9,6 +9,9 @@ the bench's numpy and sphericart baselines (which are themselves slow paths
 of the same quantities). No timings here: speed is the bench's business.
 """
 
+import os
+import signal
+
 import numpy as np
 import pytest
 from conftest import random_directions
@@ -140,6 +143,22 @@ def test_run_parallel_keeps_its_pool_runs_nested_calls_in_place_and_raises():
 
     with pytest.raises(ValueError, match="item 5"):
         backend.run_parallel(fail, range(8), 2)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
+def test_run_parallel_works_in_a_forked_child():
+    """A forked child inherits the pool objects but not their threads: it makes its own pool."""
+    from harness import backend
+
+    backend.run_parallel(lambda i: None, range(4), 2)  # the parent's pool exists
+    pid = os.fork()
+    if pid == 0:  # the child: exit 0 only if every item ran; killed by the alarm if it waits on dead threads
+        signal.alarm(20)
+        done = []
+        backend.run_parallel(done.append, range(6), 2)
+        os._exit(0 if sorted(done) == list(range(6)) else 1)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
 
 
 @pytest.mark.parametrize("height,degree", [(2, 3), (17, 8), (256, 16)])
