@@ -152,6 +152,16 @@ def test_bad_arguments_are_user_errors(tmp_path, capsys):
     assert "--repeats must be >= 1" in capsys.readouterr().err
 
 
+def test_only_that_matches_no_case_is_a_user_error_before_any_timing(tmp_path, capsys):
+    """A typo in --only fails at once with the case ids, not after a minute of setup with an empty table."""
+    out = tmp_path / "x.json"
+    assert main(["bench", "--only", "quadrature/1024x512/L9999", "--quiet", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "no bench case id contains 'quadrature/1024x512/L9999'" in err and "quadrature/1024x512/L8" in err
+    assert len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
 def test_sweep_report_shows_the_bench(results, tmp_path):
     """A bench.json beside a sweep's results appears in its report.html as a table of every case."""
     from harness.report import write_report

@@ -71,6 +71,8 @@ def run_benchmark(*, quick: bool = False, repeats: int | None = None, variant: s
     from .. import backend
     from .baselines import sphericart_available
 
+    from ..errors import InputValueError
+
     if repeats is not None and repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
     if not scale > 0:
@@ -81,7 +83,10 @@ def run_benchmark(*, quick: bool = False, repeats: int | None = None, variant: s
     n_repeats = repeats if repeats is not None else (QUICK_REPEATS if quick else FULL_REPEATS)
     budget = QUICK_BUDGET_S if quick else FULL_BUDGET_S
     use_sphericart = baselines and sphericart_available()
-    cases = [c for c in default_cases(scale=scale, large=large) if only is None or only in c.id]
+    every_case = default_cases(scale=scale, large=large)
+    cases = [c for c in every_case if only is None or only in c.id]
+    if not cases:
+        raise InputValueError(f"no bench case id contains {only!r}; the ids are: {', '.join(c.id for c in every_case)}")
     notes = []
     if baselines and not use_sphericart:
         notes.append("sphericart not installed (pip install 'shbench[bench]'): its baseline is left out")
