@@ -83,9 +83,30 @@ def test_ducc0_runs_paired_where_its_grid_carries_the_degree(results):
         assert ("ducc0" in case["implementations"]) == supported, case["id"]
         if supported:
             ours, ducc = case["implementations"]["ours"], case["implementations"]["ducc0"]
-            assert ours["repeats"] == ducc["repeats"]  # paired rounds
+            assert ours["repeats"] == ducc["repeats"] and ours["paired"] and ducc["paired"]  # paired rounds
+            rounds = np.asarray(ducc["seconds"]) / np.asarray(ours["seconds"])
+            assert case["ratios_to_ours"]["ducc0"] == pytest.approx(np.median(rounds), rel=1e-12)
     targets = [t for t in results["targets"] if "ducc0" in t.get("target", "")]
     assert targets and all(t["ratio"] > 0 for t in targets)
+
+
+def test_paired_ratio_is_the_median_of_the_rounds_ratios_and_fast_pairs_get_more_rounds():
+    """Round by round both sides see the same load: a ratio of medians can disagree with every round."""
+    from harness.bench.suite import CaseResult, Timing, time_paired
+
+    ours = Timing([1.0, 1.0, 3.0, 3.0, 3.0], 1.0, paired=True)  # load: 1, 1, 3, 3, 3
+    other = Timing([1.2, 1.2, 1.2, 3.6, 3.6], 1.0, paired=True)  # 1.2x slower in four rounds of five
+    case = CaseResult("q", "quadrature", {}, {"ours": ours, "ducc0": other})
+    assert case.ratios()["ducc0"] == pytest.approx(1.2)  # the ratio of medians would say 0.4
+    unpaired = CaseResult("q", "quadrature", {}, {"ours": ours, "numpy": Timing(other.seconds, 1.0)})
+    assert unpaired.ratios()["numpy"] == pytest.approx(1.2 / 3.0)
+
+    calls = {"ours": 0, "ducc0": 0}
+    impl = {name: (lambda name=name: calls.__setitem__(name, calls[name] + 1)) for name in calls}
+    timed = time_paired(impl, repeats=3, budget_s=10.0, min_rounds=41)
+    assert [len(t.seconds) for t in timed.values()] == [41, 41] and calls == {"ours": 42, "ducc0": 42}
+    timed = time_paired(impl, repeats=3, budget_s=10.0, min_rounds=41, min_rounds_s=1e-12)
+    assert [len(t.seconds) for t in timed.values()] == [3, 3]  # the extra rounds only where they fit
 
 
 def test_sphericart_thread_setting_is_recorded(results):

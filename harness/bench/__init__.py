@@ -29,8 +29,8 @@ from .machine import Rates, limit_threads, machine_info, measure_rates, versions
 FIRST_CALL_LIMIT_BYTES = 1 << 30  # issue 16: the first 4096 x 2048 degree-128 call under 1 GiB peak RSS ...
 FIRST_CALL_LIMIT_S = 1.0  # ... and under 1 s
 from .results import SCHEMA, SCHEMA_VERSION, BenchResult, check_results_document, format_table
-from .suite import (FULL_BUDGET_S, FULL_REPEATS, QUICK_BUDGET_S, QUICK_REPEATS, Case, CaseResult, Timing,
-                    default_cases, peak_rss_bytes, run_case)
+from .suite import (FULL_BUDGET_S, FULL_REPEATS, PAIRED_MIN_ROUNDS, PAIRED_MIN_SECONDS, QUICK_BUDGET_S, QUICK_REPEATS, Case,
+                    CaseResult, Timing, default_cases, peak_rss_bytes, run_case)
 
 
 def run_benchmark(*, quick: bool = False, repeats: int | None = None, variant: str = "auto",
@@ -98,7 +98,8 @@ def run_benchmark(*, quick: bool = False, repeats: int | None = None, variant: s
         results = []
         for case in cases:
             results.append(run_case(case, repeats=n_repeats, budget_s=budget, sphericart=use_sphericart,
-                                    baselines=baselines, progress=progress))
+                                    baselines=baselines, progress=progress,
+                                    paired_min_rounds=PAIRED_MIN_ROUNDS if (repeats is None and not quick) else 0))
         if progress is not None:
             progress("measuring machine rates again")
         # on a shared machine a rate measured once may have been disturbed: keep the better
@@ -126,7 +127,9 @@ def run_benchmark(*, quick: bool = False, repeats: int | None = None, variant: s
                 "load_average_start": load_start,
                 "load_average_end": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
                 "timing": "warm-up call, then median of repeats with gc off; Dr.Jit timed to "
-                          "completion (dr.eval + dr.sync_thread)"}
+                          "completion (dr.eval + dr.sync_thread); ours and ducc0 in paired rounds "
+                          f"(at least {PAIRED_MIN_ROUNDS} where they fit in {PAIRED_MIN_SECONDS:g} s, full runs), "
+                          "their ratio the median of the rounds' ratios"}
     created = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     return BenchResult(created, settings, info, versions(), rates, results, memory, peak_rss_bytes(),
                        time.perf_counter() - start, notes, first_calls, scaling_doc)

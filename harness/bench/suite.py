@@ -50,6 +50,7 @@ class Timing:
     seconds: list[float]
     first_call_s: float
     first_call_only: bool = False
+    paired: bool = False  # timed in rounds beside ours (:func:`time_paired`): seconds[i] is round i
 
     @property
     def median_s(self) -> float:
@@ -62,7 +63,7 @@ class Timing:
     def to_json(self) -> dict:
         return {"median_s": self.median_s, "min_s": self.min_s, "repeats": len(self.seconds),
                 "seconds": list(self.seconds), "first_call_s": self.first_call_s,
-                "first_call_only": self.first_call_only}
+                "first_call_only": self.first_call_only, "paired": self.paired}
 
 
 @dataclass(frozen=True)
@@ -101,9 +102,23 @@ class CaseResult:
         return self.timings["ours"]
 
     def ratios(self) -> dict[str, float]:
-        """median(implementation) / median(ours): > 1 means ours is faster."""
-        base = self.ours.median_s
-        return {name: t.median_s / base for name, t in self.timings.items() if name != "ours"}
+        """implementation / ours, > 1 means ours is faster: for one timed in rounds beside ours
+        (:func:`time_paired`) the median of the rounds' ratios, else median / median.
+
+        Within a round both ran under the same machine load, so a round's ratio
+        cancels the load's drift, which a ratio of medians keeps whenever one side's
+        slow rounds outnumber the other's.
+        """
+        ours = self.ours
+        out = {}
+        for name, t in self.timings.items():
+            if name == "ours":
+                continue
+            if t.paired and ours.paired and len(t.seconds) == len(ours.seconds):
+                out[name] = float(np.median(np.asarray(t.seconds) / np.asarray(ours.seconds)))
+            else:
+                out[name] = t.median_s / ours.median_s
+        return out
 
     def to_json(self, rates: Rates) -> dict:
         doc = {"id": self.id, "kind": self.kind, "params": self.params,
@@ -399,13 +414,22 @@ BUILDERS = {"quadrature": _quadrature_case, "mc": _mc_case, "shade": _shade_case
             "reference": _reference_case}
 
 
-def time_paired(impl: dict, *, repeats: int, budget_s: float) -> dict[str, Timing]:
+PAIRED_MIN_ROUNDS = 41  # a full run's paired rounds, where they fit in PAIRED_MIN_SECONDS
+PAIRED_MIN_SECONDS = 2.0
+
+
+def time_paired(impl: dict, *, repeats: int, budget_s: float, min_rounds: int = 0,
+                min_rounds_s: float = PAIRED_MIN_SECONDS) -> dict[str, Timing]:
     """Time several implementations in paired rounds: each round calls every one, in rotating order.
 
     On a shared machine the load drifts; interleaving gives every
     implementation the same load, so their ratio is fair even when the times
-    are not. Each is warmed up once first (its ``first_call_s``); the number
-    of rounds fits ``budget_s`` for the slowest.
+    are not (:meth:`CaseResult.ratios` takes the median of the rounds' ratios).
+    Each is warmed up once first (its ``first_call_s``); the number of rounds
+    is ``repeats``, raised to ``min_rounds`` as far as the rounds fit in
+    ``min_rounds_s`` (9 rounds of a few milliseconds measure the machine's
+    moment more than the code: 41 of them take under a second), and cut to fit
+    ``budget_s`` for the slowest.
     """
     gc.collect()
     names = list(impl)
@@ -419,24 +443,32 @@ def time_paired(impl: dict, *, repeats: int, budget_s: float) -> dict[str, Timin
     enabled = gc.isenabled()
     gc.disable()
     try:
-        for r in range(rounds):
+        r = 0
+        while r < rounds:
             k = r % len(names)
             for name in names[k:] + names[:k]:
                 t0 = time.perf_counter()
                 impl[name]()
                 seconds[name].append(time.perf_counter() - t0)
+            if r == 0:  # the first timed round (warm, unlike the first calls) sizes the extra rounds
+                round_s = max(sum(seconds[name][0] for name in names), 1e-9)
+                slowest = max(seconds[name][0] for name in names)
+                extra = min(min_rounds, int(min_rounds_s / round_s), int(budget_s / max(slowest, 1e-9)))
+                rounds = max(rounds, extra)
+            r += 1
     finally:
         if enabled:
             gc.enable()
-    return {name: Timing(seconds[name], first[name]) for name in names}
+    return {name: Timing(seconds[name], first[name], paired=True) for name in names}
 
 
 def run_case(case: Case, *, repeats: int, budget_s: float, sphericart: bool, baselines: bool = True,
-             progress=None) -> CaseResult:
+             paired_min_rounds: int = 0, progress=None) -> CaseResult:
     """Build the case's inputs, time each implementation (ours first), drop the inputs.
 
     Cases with a ducc0 baseline time ours and ducc0 in paired rounds
-    (:func:`time_paired`); the others one implementation after the other.
+    (:func:`time_paired`, at least ``paired_min_rounds`` where they fit); the
+    others one implementation after the other.
     """
     impl, floor, notes = BUILDERS[case.kind](case, sphericart)
     if not baselines:
@@ -446,7 +478,9 @@ def run_case(case: Case, *, repeats: int, budget_s: float, sphericart: bool, bas
         pair = {name: impl.pop(name) for name in ("ours", "ducc0")}
         if progress is not None:
             progress(f"{case.id}: ours and ducc0, paired")
-        timings.update(time_paired(pair, repeats=repeats, budget_s=budget_s))
+        timings.update(time_paired(pair, repeats=repeats, budget_s=budget_s, min_rounds=paired_min_rounds))
+        notes.append(f"ours and ducc0 in {len(timings['ours'].seconds)} paired rounds; ratio: the median of "
+                     "the rounds' ratios")
     for name, fn in impl.items():
         if progress is not None:
             progress(f"{case.id}: {name}")
