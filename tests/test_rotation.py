@@ -203,6 +203,39 @@ def test_quarter_turn_about_y_applies_with_one_j_product_per_band(rng):
                                    rtol=0, atol=recurrence_rounding(40) * np.abs(c).sum(0).max())
 
 
+def test_axis_aligned_frame_changes_take_the_signed_permutation_path_and_equal_the_blocks(rng):
+    """Every signed axis permutation with beta = 90 deg (the quadrature's frame change among them) has
+    z angles that are multiples of 90 deg: Z is then an exact signed permutation composed into the J
+    parts (:func:`harness.sh.rotation._j_batches_between`); the result equals the dense blocks, and
+    each Z equals the general z rotation to float64 rounding of cos(|m| a)."""
+    import itertools
+
+    from harness.sh import rotation as r
+
+    taken = 0
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            Q = np.zeros((3, 3))
+            Q[range(3), perm] = signs
+            rotation = r.SHRotation.of(Q)
+            alpha, beta, gamma = rotation.angles
+            if beta != 0.5 * math.pi:
+                continue
+            turns = (r._quarter_turns(gamma), r._quarter_turns(alpha))
+            assert None not in turns
+            taken += 1
+            c = rng.normal(size=(n_coefficients(24), 3))
+            np.testing.assert_allclose(rotation.apply(c), r.apply_band_matrices(band_matrices(Q, 24), c),
+                                       rtol=0, atol=recurrence_rounding(24) * np.abs(c).sum(0).max())
+    assert taken == 32  # the quadrature's ENVMAP_TO_POLAR.T is one of them
+    c = rng.normal(size=(n_coefficients(30), 2))
+    for k in range(4):
+        source, sign = r._quarter_turn(30, k)
+        np.testing.assert_allclose(sign[:, None] * c[source], r._z_all(c, 30, k * 0.5 * math.pi),
+                                   rtol=0, atol=30 * 4e-16 * np.abs(c).max())
+    assert r._quarter_turns(0.3) is None and r._quarter_turns(-0.5 * math.pi) == 3
+
+
 def test_a_reflection_flips_odd_bands_of_its_rotation():
     Q = rotation_matrix([2, -1, 3], 251)
     for l, (a, b) in enumerate(zip(band_matrices(-Q, 9), band_matrices(Q, 9))):

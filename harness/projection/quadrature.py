@@ -59,7 +59,11 @@ map at degree 8: 3-5 ms against 26 ms for a full-map FFT):
   ``to_world`` (cached), applied in factored form: O(L^3 C); for the
   identity ``to_world`` its Euler beta is exactly 90 deg, so one J product
   (:meth:`~harness.sh.rotation.SHRotation.apply`), batched over the bands'
-  parts of equal padded size.
+  parts of equal padded size, and its z angles are multiples of 90 deg, so
+  the z rotations are signed permutations folded into the parts' indices
+  (measured on the AMD EPYC machine, in process, 300 paired rounds: the
+  rotation 0.82-0.87x the time of two z passes at L32/128/256; the 1024 x 512
+  L128 projection 0.965x).
 
 Everything stays float64: the result is the exact integral to float64
 rounding (tests compare against an independent Gauss product rule at 1e-12).

@@ -49,7 +49,8 @@ are homogeneous polynomials, ``Y_l(-x) = (-1)^l Y_l(x)``, so
 
 Cost: applying a rotation to coefficients ((L+1)^2, C) is two products
 with J per band (one when the Euler beta is exactly 90 deg, as for the
-quadrature's map-frame change with the identity ``to_world``), each on the quarter of its entries that are not zero
+quadrature's map-frame change with the identity ``to_world``; its z rotations, at multiples of 90 deg,
+are then signed permutations composed into the J parts' indices), each on the quarter of its entries that are not zero
 (:func:`_compact`: four dense (l/2)^2 parts), O(L^3 C) (:func:`rotate_coefficients`, and the
 quadrature's fixed frame change); forming the blocks (:func:`band_matrices`)
 one (2l+1)^3 product per band, O(L^4). Building ``J`` up to degree L is
@@ -249,17 +250,76 @@ def _j_batches(degree: int) -> tuple:
     return tuple(batches)
 
 
-def _j_product(x: np.ndarray, degree: int, transpose: bool = False) -> np.ndarray:
-    """J x (or J^T x) on every band of x ((L+1)^2, C), by :func:`_j_batches`."""
+@functools.lru_cache(maxsize=8)
+def _quarter_turn(degree: int, turns: int) -> tuple[np.ndarray, np.ndarray]:
+    """Z(turns x 90 deg) as a signed permutation over the flat index: ``(Z v)_i = sign_i v[source_i]``.
+
+    At a multiple of 90 deg, ``cos(|m| a)`` and ``sin(|m| a)`` are exactly 0 or +-1 (from ``|m| turns``
+    mod 4 in integers), so each entry takes one entry, (l, m) or (l, -m), with a sign: the exact z
+    rotation, where :func:`_z_all` with float64 ``cos(pi/2) = 6e-17`` adds a 6e-17 share of the other.
+    """
+    m, mirror = _flat_lm(degree)
+    r = (np.abs(m) * turns) % 4
+    cos, sin = np.array([1.0, 0.0, -1.0, 0.0])[r], np.sign(m) * np.array([0.0, 1.0, 0.0, -1.0])[r]
+    source = np.where(cos != 0.0, np.arange(m.size), mirror)
+    sign = np.where(cos != 0.0, cos, -sin)
+    for array in (source, sign):
+        array.setflags(write=False)
+    return source, sign
+
+
+def _quarter_turns(angle: float) -> int | None:
+    """k in 0..3 if ``angle`` is k x 90 deg as float64 arithmetic gives it (``k * (pi / 2)``), else None."""
+    for k in range(-4, 8):
+        if angle == k * (0.5 * math.pi):
+            return k % 4
+    return None
+
+
+@functools.lru_cache(maxsize=8)
+def _j_batches_between(degree: int, turns_in: int, turns_out: int, channels: int, reflection: bool) -> tuple:
+    """:func:`_j_batches` with the signed permutations of Z(turns_in x 90) before J and Z(turns_out x 90) after
+    composed into the parts' index arrays; returns ``(batches, in_sign, out_sign)``, signs (K, channels).
+
+    ``Z_out J Z_in x``: the parts read ``x * in_sign`` at ``source_in[cols]`` (``in_sign[source_in] =
+    sign_in``) and write to ``source_out^-1[rows]``, then the result is scaled by ``out_sign = sign_out``
+    (times the odd bands' -1 of a ``reflection``). The signs have the data's full shape: a (K, 1)
+    broadcast runs numpy's inner loop over only ``channels`` values (:func:`_odd_band_signs`).
+    """
+    size = n_coefficients(degree)
+    source_in, sign_in = _quarter_turn(degree, turns_in)
+    source_out, sign_out = _quarter_turn(degree, turns_out)
+    in_sign = np.empty(size)
+    in_sign[source_in] = sign_in
+    into = np.empty(size + 1, dtype=np.int64)  # J's row r -> the position it lands at after Z_out
+    into[source_out] = np.arange(size)
+    into[size] = size
+    read = np.append(source_in, size)  # J's column c <- x at read[c]; the padding row stays padding
+    batches = []
+    for stack, rows, cols in _j_batches(degree):
+        rows, cols = into[rows], read[cols]
+        for array in (rows, cols):
+            array.setflags(write=False)
+        batches.append((stack, rows, cols))
+    out_sign = sign_out * _odd_band_signs(degree)[:, 0] if reflection else sign_out
+    in_sign, out_sign = (np.repeat(sign[:, None], channels, axis=1) for sign in (in_sign, out_sign))
+    for array in (in_sign, out_sign):
+        array.setflags(write=False)
+    return tuple(batches), in_sign, out_sign
+
+
+def _j_product(x: np.ndarray, degree: int, transpose: bool = False, batches=None) -> np.ndarray:
+    """J x (or J^T x) on every band of x ((L+1)^2, C), by :func:`_j_batches` (or ``batches`` of the same form)."""
     size, channels = x.shape
-    padded = np.zeros((size + 1, channels))
+    padded = np.empty((size + 1, channels))
     padded[:size] = x
+    padded[size] = 0.0
     out = np.empty((size + 1, channels))
     # rows moved as whole records (one void item of C float64): np.take / np.put on those is 3x faster than
     # fancy indexing of (n, S) rows (measured at L128, C = 3: gathers 0.25 -> 0.08 ms, scatters 0.27 -> 0.09)
     records = np.dtype((np.void, 8 * channels))
     out_records = out.view(records).reshape(-1)
-    batches = _j_batches(degree)
+    batches = _j_batches(degree) if batches is None else batches
     threads = worker_threads() if degree >= J_PARALLEL_MIN_DEGREE else 1
 
     def part_of(share: int) -> None:  # every batch's parts share::threads; the parts write disjoint rows
@@ -400,6 +460,15 @@ class SHRotation:
         c = np.asarray(coefficients, dtype=np.float64)
         degree = degree_of(c.shape[0])
         alpha, beta, gamma = self.angles
+        turns_in, turns_out = _quarter_turns(gamma), _quarter_turns(alpha)
+        if beta == 0.5 * math.pi and turns_in is not None and turns_out is not None:
+            # the map-frame change of an axis-aligned to_world: both z rotations are signed permutations,
+            # composed into the J parts' indices (two sign products instead of two z passes)
+            x = c.reshape(c.shape[0], -1)
+            batches, in_sign, out_sign = _j_batches_between(degree, turns_in, turns_out, x.shape[1], self.reflection)
+            y = _j_product(x * in_sign, degree, batches=batches)
+            y *= out_sign
+            return y.reshape(c.shape)
         if beta == 0.5 * math.pi:  # Ry(beta) is Ry(90) itself: A = Z(alpha) J Z(gamma), one J product per band
             x = _j_product(_z_all(c.reshape(c.shape[0], -1), degree, gamma), degree)
             y = _z_all(x, degree, alpha)
