@@ -113,6 +113,24 @@ def test_legendre_fourier_stacks_in_depth_groups_equal_one_stack_per_class(rng, 
         np.testing.assert_allclose(grouped, one, rtol=0, atol=FLOAT64_SUMS * np.abs(one).max())
 
 
+@pytest.mark.parametrize("height,width,degree", [(512, 1024, 40), (257, 300, 40), (97, 256, 75), (3, 10, 4),
+                                                 (2, 8, 3), (1001, 64, 16)])
+def test_folded_row_spectrum_is_the_row_spectrum_folded_about_the_equator(rng, height, width, degree):
+    """Each task folds its own northern rows and their mirrors: the fold of the whole spectrum, to
+    float64 rounding (a row's bits may depend on its place in a chunk), an odd H's middle row exactly."""
+    bitmap = rng.uniform(0, 1, (height, width, 3)).astype(np.float32)
+    spectrum = quadrature._row_spectrum(bitmap, degree)
+    north = (height - 1) // 2 + 1
+    mirrored = spectrum[::-1][:north]
+    plus, minus = quadrature._folded_row_spectrum(bitmap, degree)
+    assert plus.shape == minus.shape == (north, spectrum.shape[1])
+    scale = np.abs(spectrum).max()
+    np.testing.assert_allclose(plus, spectrum[:north] + mirrored, rtol=0, atol=FLOAT64_SUMS * scale)
+    np.testing.assert_allclose(minus, spectrum[:north] - mirrored, rtol=0, atol=FLOAT64_SUMS * scale)
+    if height % 2:
+        assert not minus[-1].any()
+
+
 def test_run_parallel_keeps_its_pool_runs_nested_calls_in_place_and_raises():
     """The worker threads are kept between calls; a call from a worker runs there (no wait on its own
     pool); every item is done once; an item's exception reaches the caller."""

@@ -436,14 +436,15 @@ class _Scratch:
     _free: list = []
     _lock = threading.Lock()
 
-    def __init__(self, reals: int, complexes: int):
-        self.reals, self.complexes = reals, complexes
+    def __init__(self, reals: int, *complexes: int):
+        self.sizes = (reals, *complexes)
 
-    def __enter__(self) -> tuple[np.ndarray, np.ndarray]:
+    def __enter__(self) -> tuple[np.ndarray, ...]:
         with self._lock:
             buffers = self._free.pop() if self._free else None
-        if buffers is None or buffers[0].size < self.reals or buffers[1].size < self.complexes:
-            buffers = (np.empty(self.reals), np.empty(self.complexes, np.complex128))
+        if buffers is None or len(buffers) != len(self.sizes) or any(
+                b.size < size for b, size in zip(buffers, self.sizes)):
+            buffers = (np.empty(self.sizes[0]), *(np.empty(size, np.complex128) for size in self.sizes[1:]))
         self._buffers = buffers
         return buffers
 
@@ -473,14 +474,11 @@ def _class_offsets(degree: int) -> tuple[int, int]:
     return degree // 2 + 1, (degree + 1) // 2
 
 
-def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.ndarray:
-    """(H, 2 C (L+1)) float64: the exact row integrals of :func:`_row_transform`, in the column stage's layout.
-
-    Row j holds two blocks, even m then odd m; block mpar is (C, n_mpar) complex,
-    ``[c, i] = int row_j,c(phi) e^{-i m phi} dphi`` with m = mpar + 2 i, i.e. the
-    pairs (cos integral, minus the sin integral) ordered (channel, m, part). So
-    every class of the column stage reads one contiguous column range of this matrix.
-    """
+def _row_stage(bitmap: np.ndarray, degree: int, method: str = "auto"):
+    """``(rows, work, transform)`` of the row stage: rows per chunk (:func:`_chunk_rows`), the complex work
+    buffer ``work(r)`` that ``r`` rows need, and ``transform(chunk, complexes, dest)``, which writes the exact
+    integrals of a chunk of rows (R, C, W) float64, channel-major, into ``dest`` ((R, C (L+1)) complex128)
+    in the column stage's layout (:func:`_row_spectrum`)."""
     height, width, channels = bitmap.shape
     n = degree + 1
     n0, n1 = _class_offsets(degree)
@@ -490,45 +488,107 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
         raise ValueError(f"the FFT row transform needs degree <= W/2 = {width // 2}, got {degree}")
     if method not in ("dft", "fft"):
         raise ValueError(f"method must be 'auto', 'dft' or 'fft', got {method!r}")
-    out = np.empty((height, channels * n), dtype=np.complex128)
-    blocks = [out[:, :channels * n0].reshape(height, channels, n0),
-              out[:, channels * n0:].reshape(height, channels, n1)]
-    rows = _chunk_rows(height, width * channels)
+
+    def blocks_of(dest: np.ndarray) -> list[np.ndarray]:
+        count = dest.shape[0]
+        return [dest[:, :channels * n0].reshape(count, channels, n0),
+                dest[:, channels * n0:].reshape(count, channels, n1)]
+
     if method == "fft":
         factors = _fft_factors(width, degree)
         parity_factors = [factors[mpar::2] for mpar in (0, 1)]
         bins = width // 2 + 1
 
-        def rows_of(r0: int) -> None:  # one chunk of rows, start to end: copy, FFT, weights, class split
-            r1 = min(height, r0 + rows)
-            count = (r1 - r0) * channels
-            with _Scratch(rows * channels * width, rows * channels * bins) as (reals, complexes):
-                chunk = reals[: count * width].reshape(r1 - r0, channels, width)
-                chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
-                spectrum = _rfft_rows(chunk.reshape(count, width), complexes[: count * bins].reshape(count, bins))
-                spectrum = spectrum.reshape(r1 - r0, channels, bins)
-                for mpar, block in enumerate(blocks):  # weights and class split in one pass
-                    np.multiply(spectrum[:, :, mpar:n:2], parity_factors[mpar], out=block[r0:r1])
+        def work(r: int) -> int:
+            return r * channels * bins
+
+        def transform(chunk: np.ndarray, complexes: np.ndarray, dest: np.ndarray) -> None:  # FFT, weights, split
+            count = chunk.shape[0] * channels
+            spectrum = _rfft_rows(chunk.reshape(count, width), complexes[: count * bins].reshape(count, bins))
+            spectrum = spectrum.reshape(chunk.shape[0], channels, bins)
+            for mpar, block in enumerate(blocks_of(dest)):  # weights and class split in one pass
+                np.multiply(spectrum[:, :, mpar:n:2], parity_factors[mpar], out=block)
     else:
         table = _row_table(width, degree)
         k = table.shape[1]
 
-        def rows_of(r0: int) -> None:  # one chunk of rows: copy, DFT product, class split
-            r1 = min(height, r0 + rows)
-            count = (r1 - r0) * channels
-            with _Scratch(rows * channels * width, (rows * channels * k + 1) // 2) as (reals, complexes):
-                chunk = reals[: count * width].reshape(r1 - r0, channels, width)
-                chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)  # channel-major, float64
-                part = np.matmul(chunk.reshape(count, width), table,
-                                 out=complexes.view(np.float64)[: count * k].reshape(count, k))
-                part = part.reshape(r1 - r0, channels, k)
-                for mpar, block in enumerate(blocks):
-                    block[r0:r1].real = part[:, :, mpar:n:2]
-                    np.negative(part[:, :, n + mpar::2], out=block[r0:r1].imag)
+        def work(r: int) -> int:
+            return (r * channels * k + 1) // 2
+
+        def transform(chunk: np.ndarray, complexes: np.ndarray, dest: np.ndarray) -> None:  # DFT product, split
+            count = chunk.shape[0] * channels
+            part = np.matmul(chunk.reshape(count, width), table,
+                             out=complexes.view(np.float64)[: count * k].reshape(count, k))
+            part = part.reshape(chunk.shape[0], channels, k)
+            for mpar, block in enumerate(blocks_of(dest)):
+                block.real = part[:, :, mpar:n:2]
+                np.negative(part[:, :, n + mpar::2], out=block.imag)
+
+    return _chunk_rows(height, width * channels), work, transform
+
+
+def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.ndarray:
+    """(H, 2 C (L+1)) float64: the exact row integrals of :func:`_row_transform`, in the column stage's layout.
+
+    Row j holds two blocks, even m then odd m; block mpar is (C, n_mpar) complex,
+    ``[c, i] = int row_j,c(phi) e^{-i m phi} dphi`` with m = mpar + 2 i, i.e. the
+    pairs (cos integral, minus the sin integral) ordered (channel, m, part). So
+    every class of the column stage reads one contiguous column range of this matrix.
+    """
+    height, width, channels = bitmap.shape
+    rows, work, transform = _row_stage(bitmap, degree, method)
+    out = np.empty((height, channels * (degree + 1)), dtype=np.complex128)
+
+    def rows_of(r0: int) -> None:  # one chunk of rows: copy (channel-major, float64), transform
+        r1 = min(height, r0 + rows)
+        with _Scratch(rows * channels * width, work(rows)) as (reals, complexes):
+            chunk = reals[: (r1 - r0) * channels * width].reshape(r1 - r0, channels, width)
+            chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)
+            transform(chunk, complexes, out[r0:r1])
 
     # chunks write disjoint rows of out; the split (by shape, not by thread count) fixes every bit
     run_parallel(rows_of, range(0, height, rows), _fft_workers(height * width * channels))
     return out.view(np.float64)
+
+
+def _folded_row_spectrum(bitmap: np.ndarray, degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(s_j + s_{H-1-j}, s_j - s_{H-1-j})`` for the J = ceil(H/2) northern rows j, each (J, 2 C (L+1)) float64.
+
+    The :func:`_row_spectrum` rows folded about the equator (an odd H's middle row is its own
+    mirror: 2 s and 0). Each task transforms northern rows ``a:b`` and their mirrors as one
+    chunk (north, then the mirrors from the south up) and folds them itself, so the whole
+    spectrum is never formed and no serial fold waits for the last task. Measured on the AMD
+    EPYC machine, whole projections in process, paired rounds, against a fold after the row
+    stage: 1024 x 512 L128 0.96-0.99x the time, 4096 x 2048 L128 0.97x and L256 0.89x; 1.02x
+    at 1024 x 512 L8 (small spectra, where the serial fold cost little). Rows may round otherwise
+    than in :func:`_row_spectrum` (ducc0 and BLAS group a chunk's rows by position): by up to
+    1e-16 relative.
+    """
+    height, width, channels = bitmap.shape
+    rows, work, transform = _row_stage(bitmap, degree)
+    north = (height - 1) // 2 + 1
+    half = max(1, rows // 2)  # a task's northern rows: with their mirrors, one chunk of the row stage
+    size = channels * (degree + 1)
+    plus = np.empty((north, size), dtype=np.complex128)
+    minus = np.empty((north, size), dtype=np.complex128)
+
+    def fold_rows(a: int) -> None:
+        b = min(north, a + half)
+        count = b - a
+        with _Scratch(2 * half * channels * width, work(2 * half), 2 * half * size) as (reals, complexes, spectra):
+            chunk = reals[: 2 * count * channels * width].reshape(2 * count, channels, width)
+            chunk[:count] = bitmap[a:b].transpose(0, 2, 1)
+            chunk[count:] = bitmap[height - b:height - a][::-1].transpose(0, 2, 1)  # row H-1-j at count + j - a
+            spectrum = spectra[: 2 * count * size].reshape(2 * count, size)
+            transform(chunk, complexes, spectrum)
+            np.add(spectrum[:count], spectrum[count:], out=plus[a:b])
+            np.subtract(spectrum[:count], spectrum[count:], out=minus[a:b])
+            if b == north and height % 2:  # the middle row met itself: exactly 2 s and 0, whatever its rounding
+                np.add(spectrum[count - 1], spectrum[count - 1], out=plus[b - 1])
+                minus[b - 1] = 0.0
+
+    run_parallel(fold_rows, range(0, north, half), _fft_workers(height * width * channels))
+    return plus.view(np.float64), minus.view(np.float64)
 
 
 def _chunk_rows(height: int, row_elements: int) -> int:
@@ -617,9 +677,9 @@ def _column_plan(height: int, degree: int, channels: int) -> tuple:
 def project_latlong_polar(bitmap: np.ndarray, degree: int) -> np.ndarray:
     """Exact projection ((L+1)^2, C) float64 onto the map's own +Y-polar basis.
 
-    Rows: :func:`_row_spectrum` (already in class order). Columns
-    (:class:`ColumnWeights`): the row spectra are folded about the equator
-    (``s_j +- s_{H-1-j}``, two additions over the whole spectrum), the theta
+    Rows: :func:`_folded_row_spectrum` (in class order, folded about the equator,
+    ``s_j +- s_{H-1-j}``, by the row stage's workers). Columns
+    (:class:`ColumnWeights`): the theta
     moments of each class (m % 2, (l-m) % 2) are one matrix product on a
     contiguous column range of the fold (all m of the class at once), then
     one batched product per group of m of a class with the Legendre Fourier coefficients of
@@ -630,11 +690,7 @@ def project_latlong_polar(bitmap: np.ndarray, degree: int) -> np.ndarray:
     if height < 2:
         raise ValueError(f"a lat-long map needs at least 2 rows, got {height}")
     plan = _column_plan(height, degree, channels)
-    spectrum = _row_spectrum(bitmap, degree)  # (H, 2 C n), class layout
-    J = (height - 1) // 2 + 1
-    mirrored = spectrum[::-1][:J]  # row H-1-j at j
-    folded = (np.add(spectrum[:J], mirrored), np.subtract(spectrum[:J], mirrored))  # s_j +- s_{H-1-j}
-    del spectrum, mirrored
+    folded = _folded_row_spectrum(bitmap, degree)  # s_j +- s_{H-1-j}, (J, 2 C n), class layout
     polar = np.zeros((n_coefficients(degree), channels))
     flat_polar = polar.reshape(-1)
 
