@@ -151,7 +151,7 @@ def format_table(result: BenchResult) -> str:
                     ok = "met" if t.median_s <= c.target_s else "MISSED"
                     target = f"<= {_ms(c.target_s)} ms {ok}"
             else:
-                ratio = f"{ratios[name]:.1f}x"
+                ratio = f"{ratios[name]:.2f}x" if ratios[name] < 10 else f"{ratios[name]:.1f}x"  # ducc0 is near 1
                 floor = over = target = ""
             lines.append(f"{label:<34} {name:<21} {_ms(t.median_s):>10} {_ms(t.min_s):>9} {len(t.seconds):>3} "
                          f"{ratio:>8} {floor:>9} {over:>7}  {target}")
