@@ -214,7 +214,10 @@ def _j_compact(degree: int) -> list[tuple]:
     return _J_BLOCKS[: degree + 1]
 
 
-J_PARALLEL_MIN_DEGREE = 64  # from this degree on the J product's parts are shared among the worker threads
+# From this degree on the J product's parts are shared among the worker threads. Measured on the AMD EPYC
+# machine, 1024 x 512 projections in process, 150 paired rounds, time with one thread / shared: L64 0.95,
+# L80 0.96, L96 0.98, L112 1.01, L128 1.03.
+J_PARALLEL_MIN_DEGREE = 112
 J_BATCH_STEP = 8  # parts are padded to a multiple of this size, so that all of a size run as one batched product
 
 
