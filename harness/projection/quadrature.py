@@ -411,7 +411,7 @@ def _fft_factors(width: int, degree: int) -> np.ndarray:
 
 
 def _rfft_rows(rows: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """Real FFT of every row (R, W) float64 into ``out`` (R, W//2 + 1) complex128: ducc0's, on one thread.
+    """Real FFT along axis 1 of rows (R, W, ...) float64 into ``out`` (R, W//2 + 1, ...) complex128: ducc0's, on one thread.
 
     ducc0 (a dependency, so every install gives the same bits: numpy's pocketfft
     differs from it by up to 2e-14 on rows of 4096) is 2x faster than numpy's
@@ -476,9 +476,15 @@ def _class_offsets(degree: int) -> tuple[int, int]:
 
 def _row_stage(bitmap: np.ndarray, degree: int, method: str = "auto"):
     """``(rows, work, transform)`` of the row stage: rows per chunk (:func:`_chunk_rows`), the complex work
-    buffer ``work(r)`` that ``r`` rows need, and ``transform(chunk, complexes, dest)``, which writes the exact
-    integrals of a chunk of rows (R, C, W) float64, channel-major, into ``dest`` ((R, C (L+1)) complex128)
-    in the column stage's layout (:func:`_row_spectrum`)."""
+    buffer ``work(r)`` that ``r`` rows need, and ``transform(sources, reals, complexes, dest)``, which copies
+    the rows of ``sources`` (bitmap row ranges (R_i, W, C), one after the other) to float64 in ``reals`` and
+    writes their exact integrals into ``dest`` ((sum R_i, C (L+1)) complex128) in the column stage's layout
+    (:func:`_row_spectrum`).
+
+    The FFT reads the rows pixel-major, (R, W, C), along axis 1: a plain float32 -> float64 copy rather
+    than a channel-major transpose, the same bits (measured on the AMD EPYC machine, 128 rows of 1024 at
+    L128, paired: 0.93x the time of the transposing copy). The DFT product needs channel-major rows.
+    """
     height, width, channels = bitmap.shape
     n = degree + 1
     n0, n1 = _class_offsets(degree)
@@ -494,6 +500,16 @@ def _row_stage(bitmap: np.ndarray, degree: int, method: str = "auto"):
         return [dest[:, :channels * n0].reshape(count, channels, n0),
                 dest[:, channels * n0:].reshape(count, channels, n1)]
 
+    def copy(sources, reals: np.ndarray, channel_major: bool) -> np.ndarray:
+        count = sum(len(source) for source in sources)
+        shape = (count, channels, width) if channel_major else (count, width, channels)
+        chunk = reals[: count * width * channels].reshape(shape)
+        start = 0
+        for source in sources:
+            chunk[start:start + len(source)] = source.transpose(0, 2, 1) if channel_major else source
+            start += len(source)
+        return chunk
+
     if method == "fft":
         factors = _fft_factors(width, degree)
         parity_factors = [factors[mpar::2] for mpar in (0, 1)]
@@ -502,12 +518,12 @@ def _row_stage(bitmap: np.ndarray, degree: int, method: str = "auto"):
         def work(r: int) -> int:
             return r * channels * bins
 
-        def transform(chunk: np.ndarray, complexes: np.ndarray, dest: np.ndarray) -> None:  # FFT, weights, split
-            count = chunk.shape[0] * channels
-            spectrum = _rfft_rows(chunk.reshape(count, width), complexes[: count * bins].reshape(count, bins))
-            spectrum = spectrum.reshape(chunk.shape[0], channels, bins)
+        def transform(sources, reals: np.ndarray, complexes: np.ndarray, dest: np.ndarray) -> None:
+            chunk = copy(sources, reals, channel_major=False)  # (R, W, C)
+            count = chunk.shape[0]
+            spectrum = _rfft_rows(chunk, complexes[: count * bins * channels].reshape(count, bins, channels))
             for mpar, block in enumerate(blocks_of(dest)):  # weights and class split in one pass
-                np.multiply(spectrum[:, :, mpar:n:2], parity_factors[mpar], out=block)
+                np.multiply(spectrum[:, mpar:n:2, :].transpose(0, 2, 1), parity_factors[mpar], out=block)
     else:
         table = _row_table(width, degree)
         k = table.shape[1]
@@ -515,7 +531,8 @@ def _row_stage(bitmap: np.ndarray, degree: int, method: str = "auto"):
         def work(r: int) -> int:
             return (r * channels * k + 1) // 2
 
-        def transform(chunk: np.ndarray, complexes: np.ndarray, dest: np.ndarray) -> None:  # DFT product, split
+        def transform(sources, reals: np.ndarray, complexes: np.ndarray, dest: np.ndarray) -> None:
+            chunk = copy(sources, reals, channel_major=True)  # (R, C, W)
             count = chunk.shape[0] * channels
             part = np.matmul(chunk.reshape(count, width), table,
                              out=complexes.view(np.float64)[: count * k].reshape(count, k))
@@ -539,12 +556,10 @@ def _row_spectrum(bitmap: np.ndarray, degree: int, method: str = "auto") -> np.n
     rows, work, transform = _row_stage(bitmap, degree, method)
     out = np.empty((height, channels * (degree + 1)), dtype=np.complex128)
 
-    def rows_of(r0: int) -> None:  # one chunk of rows: copy (channel-major, float64), transform
+    def rows_of(r0: int) -> None:  # one chunk of rows
         r1 = min(height, r0 + rows)
         with _Scratch(rows * channels * width, work(rows)) as (reals, complexes):
-            chunk = reals[: (r1 - r0) * channels * width].reshape(r1 - r0, channels, width)
-            chunk[...] = bitmap[r0:r1].transpose(0, 2, 1)
-            transform(chunk, complexes, out[r0:r1])
+            transform([bitmap[r0:r1]], reals, complexes, out[r0:r1])
 
     # chunks write disjoint rows of out; the split (by shape, not by thread count) fixes every bit
     run_parallel(rows_of, range(0, height, rows), _fft_workers(height * width * channels))
@@ -576,11 +591,9 @@ def _folded_row_spectrum(bitmap: np.ndarray, degree: int) -> tuple[np.ndarray, n
         b = min(north, a + half)
         count = b - a
         with _Scratch(2 * half * channels * width, work(2 * half), 2 * half * size) as (reals, complexes, spectra):
-            chunk = reals[: 2 * count * channels * width].reshape(2 * count, channels, width)
-            chunk[:count] = bitmap[a:b].transpose(0, 2, 1)
-            chunk[count:] = bitmap[height - b:height - a][::-1].transpose(0, 2, 1)  # row H-1-j at count + j - a
             spectrum = spectra[: 2 * count * size].reshape(2 * count, size)
-            transform(chunk, complexes, spectrum)
+            # northern rows, then their mirrors from the south up: row H-1-j at count + j - a
+            transform([bitmap[a:b], bitmap[height - b:height - a][::-1]], reals, complexes, spectrum)
             np.add(spectrum[:count], spectrum[count:], out=plus[a:b])
             np.subtract(spectrum[:count], spectrum[count:], out=minus[a:b])
             if b == north and height % 2:  # the middle row met itself: exactly 2 s and 0, whatever its rounding
