@@ -90,6 +90,19 @@ def test_ducc0_runs_paired_where_its_grid_carries_the_degree(results):
     assert targets and all(t["ratio"] > 0 for t in targets)
 
 
+def test_shading_is_paired_with_the_baselines_its_targets_judge(results):
+    shade = [c for c in results["cases"] if c["kind"] == "shade"]
+    assert shade
+    for case in shade:
+        timed = case["implementations"]
+        partners = [name for name in ("numpy", "sphericart") if name in timed]
+        assert "numpy" in partners and timed["ours"]["paired"] and not timed["ours_numpy_io"]["paired"]
+        for name in partners:
+            assert timed[name]["paired"] and timed[name]["repeats"] == timed["ours"]["repeats"], (case["id"], name)
+            rounds = np.asarray(timed[name]["seconds"]) / np.asarray(timed["ours"]["seconds"])
+            assert case["ratios_to_ours"][name] == pytest.approx(np.median(rounds), rel=1e-12)
+
+
 def test_paired_ratio_is_the_median_of_the_rounds_ratios_and_fast_pairs_get_more_rounds():
     """Round by round both sides see the same load: a ratio of medians can disagree with every round."""
     from harness.bench.suite import CaseResult, Timing, time_paired
@@ -101,12 +114,16 @@ def test_paired_ratio_is_the_median_of_the_rounds_ratios_and_fast_pairs_get_more
     unpaired = CaseResult("q", "quadrature", {}, {"ours": ours, "numpy": Timing(other.seconds, 1.0)})
     assert unpaired.ratios()["numpy"] == pytest.approx(1.2 / 3.0)
 
-    calls = {"ours": 0, "ducc0": 0}
-    impl = {name: (lambda name=name: calls.__setitem__(name, calls[name] + 1)) for name in calls}
+    calls = []
+    impl = {name: (lambda name=name: calls.append(name)) for name in ("ours", "ducc0", "numpy")}
     timed = time_paired(impl, repeats=3, budget_s=10.0, min_rounds=41)
-    assert [len(t.seconds) for t in timed.values()] == [41, 41] and calls == {"ours": 42, "ducc0": 42}
+    assert [len(t.seconds) for t in timed.values()] == [41, 41, 41]
+    assert calls[:3] == ["ours", "ducc0", "numpy"]  # the warm-up calls, then each timed call after an untimed one
+    pairs = calls[3:]
+    assert len(pairs) == 2 * 3 * 41 and pairs[0::2] == pairs[1::2]
+    assert pairs[0::2][:6] == ["ours", "ducc0", "numpy", "ducc0", "numpy", "ours"]  # rotating order
     timed = time_paired(impl, repeats=3, budget_s=10.0, min_rounds=41, min_rounds_s=1e-12)
-    assert [len(t.seconds) for t in timed.values()] == [3, 3]  # the extra rounds only where they fit
+    assert [len(t.seconds) for t in timed.values()] == [3, 3, 3]  # the extra rounds only where they fit
 
 
 def test_sphericart_thread_setting_is_recorded(results):

@@ -422,9 +422,14 @@ def time_paired(impl: dict, *, repeats: int, budget_s: float, min_rounds: int = 
                 min_rounds_s: float = PAIRED_MIN_SECONDS) -> dict[str, Timing]:
     """Time several implementations in paired rounds: each round calls every one, in rotating order.
 
-    On a shared machine the load drifts; interleaving gives every
+    On a shared machine the load drifts over seconds; interleaving gives every
     implementation the same load, so their ratio is fair even when the times
     are not (:meth:`CaseResult.ratios` takes the median of the rounds' ratios).
+    Within a round each timed call comes right after an untimed call of the
+    same implementation, so that it finds its own inputs in cache, as in
+    :func:`time_callable`'s back-to-back repeats (measured on the AMD EPYC
+    machine: 512^2 shading at degree 2 took 1.6-1.8x as long right after a
+    numpy or sphericart call as repeated).
     Each is warmed up once first (its ``first_call_s``); the number of rounds
     is ``repeats``, raised to ``min_rounds`` as far as the rounds fit in
     ``min_rounds_s`` (9 rounds of a few milliseconds measure the machine's
@@ -438,7 +443,7 @@ def time_paired(impl: dict, *, repeats: int, budget_s: float, min_rounds: int = 
         t0 = time.perf_counter()
         impl[name]()
         first[name] = time.perf_counter() - t0
-    rounds = max(1, min(repeats, int(budget_s / max(max(first.values()), 1e-9))))
+    rounds = max(1, min(repeats, int(budget_s / max(2 * max(first.values()), 1e-9))))
     seconds = {name: [] for name in names}
     enabled = gc.isenabled()
     gc.disable()
@@ -447,13 +452,14 @@ def time_paired(impl: dict, *, repeats: int, budget_s: float, min_rounds: int = 
         while r < rounds:
             k = r % len(names)
             for name in names[k:] + names[:k]:
+                impl[name]()
                 t0 = time.perf_counter()
                 impl[name]()
                 seconds[name].append(time.perf_counter() - t0)
             if r == 0:  # the first timed round (warm, unlike the first calls) sizes the extra rounds
-                round_s = max(sum(seconds[name][0] for name in names), 1e-9)
+                round_s = max(2 * sum(seconds[name][0] for name in names), 1e-9)
                 slowest = max(seconds[name][0] for name in names)
-                extra = min(min_rounds, int(min_rounds_s / round_s), int(budget_s / max(slowest, 1e-9)))
+                extra = min(min_rounds, int(min_rounds_s / round_s), int(budget_s / max(2 * slowest, 1e-9)))
                 rounds = max(rounds, extra)
             r += 1
     finally:
@@ -462,25 +468,35 @@ def time_paired(impl: dict, *, repeats: int, budget_s: float, min_rounds: int = 
     return {name: Timing(seconds[name], first[name], paired=True) for name in names}
 
 
+PAIRED_WITH_OURS = {"quadrature": ("ducc0",), "shade": ("numpy", "sphericart")}
+"""Per case kind, the baselines timed in paired rounds with ours: those whose ratio to ours a target judges.
+
+The quadrature's numpy and sphericart baselines are left out: a round with
+them takes hundreds of milliseconds, so ours and ducc0 would lose their extra
+rounds (and nothing judges those ratios).
+"""
+
+
 def run_case(case: Case, *, repeats: int, budget_s: float, sphericart: bool, baselines: bool = True,
              paired_min_rounds: int = 0, progress=None) -> CaseResult:
     """Build the case's inputs, time each implementation (ours first), drop the inputs.
 
-    Cases with a ducc0 baseline time ours and ducc0 in paired rounds
-    (:func:`time_paired`, at least ``paired_min_rounds`` where they fit); the
-    others one implementation after the other.
+    Ours and the case kind's :data:`PAIRED_WITH_OURS` baselines are timed in
+    paired rounds (:func:`time_paired`, at least ``paired_min_rounds`` where
+    they fit); the others one implementation after the other.
     """
     impl, floor, notes = BUILDERS[case.kind](case, sphericart)
     if not baselines:
         impl = {name: fn for name, fn in impl.items() if name.startswith("ours")}
     timings = {}
-    if "ducc0" in impl:
-        pair = {name: impl.pop(name) for name in ("ours", "ducc0")}
+    partners = [name for name in PAIRED_WITH_OURS.get(case.kind, ()) if name in impl]
+    if partners:
+        pair = {name: impl.pop(name) for name in ["ours", *partners]}
         if progress is not None:
-            progress(f"{case.id}: ours and ducc0, paired")
+            progress(f"{case.id}: {', '.join(pair)}, paired")
         timings.update(time_paired(pair, repeats=repeats, budget_s=budget_s, min_rounds=paired_min_rounds))
-        notes.append(f"ours and ducc0 in {len(timings['ours'].seconds)} paired rounds; ratio: the median of "
-                     "the rounds' ratios")
+        notes.append(f"ours and {' and '.join(partners)} in {len(timings['ours'].seconds)} paired rounds; "
+                     "ratio: the median of the rounds' ratios")
     for name, fn in impl.items():
         if progress is not None:
             progress(f"{case.id}: {name}")
