@@ -6,8 +6,8 @@ with ``large`` at 128 and 256), Monte Carlo projection (1e5 and 1e6 samples,
 degree 8), SH shading of 512^2 and 1920 x 1080 G-buffers (degrees 2, 4, 8),
 and SH irradiance against the brute-force per-pixel sum over all texels at
 128^2 - with plain numpy, sphericart + numpy (at its best thread setting) and,
-for the quadrature from degree 8 on, ducc0's ``analysis_2d`` in paired rounds
-beside ours; the machine's measured rates and each case's floor; the peak
+for the quadrature from degree 8 on, ducc0's ``analysis_2d`` (timed in
+paired rounds with ours, as are the shading's numpy and sphericart); the machine's measured rates and each case's floor; the peak
 memory of a 4096 x 2048 degree-16 projection and the time and peak memory of
 a first degree-128 (and 256) call, each measured in a fresh process; and, with
 ``scaling``, warm quadrature time against degree and map size with fitted
@@ -127,9 +127,10 @@ def run_benchmark(*, quick: bool = False, repeats: int | None = None, variant: s
                 "load_average_start": load_start,
                 "load_average_end": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
                 "timing": "warm-up call, then median of repeats with gc off; Dr.Jit timed to "
-                          "completion (dr.eval + dr.sync_thread); ours and ducc0 in paired rounds "
-                          f"(at least {PAIRED_MIN_ROUNDS} where they fit in {PAIRED_MIN_SECONDS:g} s, full runs), "
-                          "their ratio the median of the rounds' ratios"}
+                          "completion (dr.eval + dr.sync_thread); ours with ducc0 (quadrature) and with numpy "
+                          "and sphericart (shading) in paired rounds, each timed call right after an untimed "
+                          f"one of the same implementation (at least {PAIRED_MIN_ROUNDS} rounds where they fit "
+                          f"in {PAIRED_MIN_SECONDS:g} s, full runs), their ratio the median of the rounds' ratios"}
     created = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     return BenchResult(created, settings, info, versions(), rates, results, memory, peak_rss_bytes(),
                        time.perf_counter() - start, notes, first_calls, scaling_doc)

@@ -7,7 +7,8 @@ first call is recorded as ``first_call_s``), then timed ``repeats`` times
 with the garbage collector off; the figure is the median. Slow baselines get
 fewer repeats, so that each implementation stays within its time budget; one
 whose warm-up call alone exceeds the budget (the brute force) is timed by
-that call. Dr.Jit work is timed to completion: every timed callable ends with
+that call. Where a target judges a ratio, ours and the baseline run in paired
+rounds instead (:func:`time_paired`, :data:`PAIRED_WITH_OURS`). Dr.Jit work is timed to completion: every timed callable ends with
 ``dr.eval()`` and ``dr.sync_thread()`` (the LLVM back-end runs kernels
 asynchronously; without the sync a kernel "takes" a tenth of a millisecond).
 
