@@ -7,8 +7,8 @@ degree 8), SH shading of 512^2 and 1920 x 1080 G-buffers (degrees 2, 4, 8),
 and SH irradiance against the brute-force per-pixel sum over all texels at
 128^2 - with plain numpy, sphericart + numpy (at its best thread setting) and,
 for the quadrature from degree 8 on, ducc0's ``analysis_2d`` (timed in
-paired rounds with ours, as are the shading's numpy and sphericart); the machine's measured rates and each case's floor; the peak
-memory of a 4096 x 2048 degree-16 projection and the time and peak memory of
+paired rounds with ours, as are the shading's numpy and sphericart); the
+machine's measured rates and each case's floor; the peak memory of a 4096 x 2048 degree-16 projection and the time and peak memory of
 a first degree-128 (and 256) call, each measured in a fresh process; and, with
 ``scaling``, warm quadrature time against degree and map size with fitted
 exponents (:mod:`harness.bench.scaling`). :class:`BenchResult` is the results
