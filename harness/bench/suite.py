@@ -429,7 +429,7 @@ def time_paired(impl: dict, *, repeats: int, budget_s: float, min_rounds: int = 
     Within a round each timed call comes right after an untimed call of the
     same implementation, so that it finds its own inputs in cache, as in
     :func:`time_callable`'s back-to-back repeats (measured on the AMD EPYC
-    machine: 512^2 shading at degree 2 took 1.6-1.8x as long right after a
+    machine: 512^2 shading at degree 2 took 1.6-1.9x as long right after a
     numpy or sphericart call as repeated).
     Each is warmed up once first (its ``first_call_s``); the number of rounds
     is ``repeats``, raised to ``min_rounds`` as far as the rounds fit in
