@@ -8,8 +8,9 @@ and SH irradiance against the brute-force per-pixel sum over all texels at
 128^2 - with plain numpy, sphericart + numpy (at its best thread setting) and,
 for the quadrature from degree 8 on, ducc0's ``analysis_2d`` (timed in
 paired rounds with ours, as are the shading's numpy and sphericart); the
-machine's measured rates and each case's floor; the peak memory of a 4096 x 2048 degree-16 projection and the time and peak memory of
-a first degree-128 (and 256) call, each measured in a fresh process; and, with
+machine's measured rates and each case's floor; the peak memory of a
+4096 x 2048 degree-16 projection and the time and peak memory of a first
+degree-128 (and 256) call, each measured in a fresh process; and, with
 ``scaling``, warm quadrature time against degree and map size with fitted
 exponents (:mod:`harness.bench.scaling`). :class:`BenchResult` is the results
 file's content (:func:`BenchResult.to_json`); :func:`format_table` prints it.
@@ -29,8 +30,8 @@ from .machine import Rates, limit_threads, machine_info, measure_rates, versions
 FIRST_CALL_LIMIT_BYTES = 1 << 30  # issue 16: the first 4096 x 2048 degree-128 call under 1 GiB peak RSS ...
 FIRST_CALL_LIMIT_S = 1.0  # ... and under 1 s
 from .results import SCHEMA, SCHEMA_VERSION, BenchResult, check_results_document, format_table
-from .suite import (FULL_BUDGET_S, FULL_REPEATS, PAIRED_MIN_ROUNDS, PAIRED_MIN_SECONDS, QUICK_BUDGET_S, QUICK_REPEATS, Case,
-                    CaseResult, Timing, default_cases, peak_rss_bytes, run_case)
+from .suite import (FULL_BUDGET_S, FULL_REPEATS, PAIRED_MIN_ROUNDS, PAIRED_MIN_SECONDS, QUICK_BUDGET_S,
+                    QUICK_REPEATS, Case, CaseResult, Timing, default_cases, peak_rss_bytes, run_case)
 
 
 def run_benchmark(*, quick: bool = False, repeats: int | None = None, variant: str = "auto",
@@ -69,9 +70,8 @@ def run_benchmark(*, quick: bool = False, repeats: int | None = None, variant: s
         Called with a line before each timed implementation.
     """
     from .. import backend
-    from .baselines import sphericart_available
-
     from ..errors import InputValueError
+    from .baselines import sphericart_available
 
     if repeats is not None and repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")

@@ -8,9 +8,10 @@ with the garbage collector off; the figure is the median. Slow baselines get
 fewer repeats, so that each implementation stays within its time budget; one
 whose warm-up call alone exceeds the budget (the brute force) is timed by
 that call. Where a target judges a ratio, ours and the baseline run in paired
-rounds instead (:func:`time_paired`, :data:`PAIRED_WITH_OURS`). Dr.Jit work is timed to completion: every timed callable ends with
-``dr.eval()`` and ``dr.sync_thread()`` (the LLVM back-end runs kernels
-asynchronously; without the sync a kernel "takes" a tenth of a millisecond).
+rounds instead (:func:`time_paired`, :data:`PAIRED_WITH_OURS`). Dr.Jit work
+is timed to completion: every timed callable ends with ``dr.eval()`` and
+``dr.sync_thread()`` (the LLVM back-end runs kernels asynchronously; without
+the sync a kernel "takes" a tenth of a millisecond).
 
 The floor of a case is ``max(flops / float32_flops-or-float64_gemm_flops,
 bytes / bandwidth)`` with the machine's rates measured in the same run
@@ -444,7 +445,12 @@ def time_paired(impl: dict, *, repeats: int, budget_s: float, min_rounds: int = 
         t0 = time.perf_counter()
         impl[name]()
         first[name] = time.perf_counter() - t0
-    rounds = max(1, min(repeats, int(budget_s / max(2 * max(first.values()), 1e-9))))
+
+    def fitting(seconds_per_call: float) -> int:
+        """Rounds within ``budget_s`` for an implementation of this call time (twice a round: twin and timed)."""
+        return int(budget_s / max(2 * seconds_per_call, 1e-9))
+
+    rounds = max(1, min(repeats, fitting(max(first.values()))))
     seconds = {name: [] for name in names}
     enabled = gc.isenabled()
     gc.disable()
@@ -459,8 +465,7 @@ def time_paired(impl: dict, *, repeats: int, budget_s: float, min_rounds: int = 
                 seconds[name].append(time.perf_counter() - t0)
             if r == 0:  # the first timed round (warm, unlike the first calls) sizes the extra rounds
                 round_s = max(2 * sum(seconds[name][0] for name in names), 1e-9)
-                slowest = max(seconds[name][0] for name in names)
-                extra = min(min_rounds, int(min_rounds_s / round_s), int(budget_s / max(2 * slowest, 1e-9)))
+                extra = min(min_rounds, int(min_rounds_s / round_s), fitting(max(seconds[name][0] for name in names)))
                 rounds = max(rounds, extra)
             r += 1
     finally:
