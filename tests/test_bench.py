@@ -113,6 +113,12 @@ def test_paired_ratio_is_the_median_of_the_rounds_ratios_and_fast_pairs_get_more
     assert case.ratios()["ducc0"] == pytest.approx(1.2)  # the ratio of medians would say 0.4
     unpaired = CaseResult("q", "quadrature", {}, {"ours": ours, "numpy": Timing(other.seconds, 1.0)})
     assert unpaired.ratios()["numpy"] == pytest.approx(1.2 / 3.0)
+    assert case.ratio_intervals() == {"ducc0": None} and unpaired.ratio_intervals() == {"numpy": None}  # 5 rounds
+    rounds = np.array([1.1, 1.3, 0.9, 1.2, 1.0, 1.25, 1.15, 0.95, 1.05])
+    nine = CaseResult("q", "quadrature", {}, {"ours": Timing([2.0] * 9, 1.0, paired=True),
+                                              "ducc0": Timing(list(2.0 * rounds), 1.0, paired=True)})
+    assert nine.ratio_intervals()["ducc0"] == pytest.approx((0.95, 1.25))  # x_(2), x_(8) of the rounds' ratios
+    assert nine.ratio_intervals()["ducc0"][0] <= nine.ratios()["ducc0"] <= nine.ratio_intervals()["ducc0"][1]
 
     calls = []
     impl = {name: (lambda name=name: calls.append(name)) for name in ("ours", "ducc0", "numpy")}
@@ -226,6 +232,42 @@ def test_report_plots_the_cost_scaling_when_bench_json_has_it():
     assert scaling_plot(doc)[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_median_interval_is_the_sign_test_interval_and_covers_the_median():
+    import math
+
+    from harness.bench.suite import median_interval
+
+    def coverage(n, k):  # P(x_(k) <= median <= x_(n+1-k)) for a continuous distribution, from the binomial sum
+        return 1.0 - 2.0 * sum(math.comb(n, i) for i in range(k)) / 2.0 ** n
+
+    assert median_interval(np.arange(5.0)) is None  # n = 5: even (min, max) covers only 93.75 %
+    assert median_interval(np.arange(6.0)[::-1]) == (0.0, 5.0)  # 96.9 %
+    for n in (9, 41, 100):
+        values = np.random.default_rng(n).normal(size=n)
+        k = max(k for k in range(1, n // 2 + 1) if coverage(n, k) >= 0.95)
+        ordered = np.sort(values)
+        assert median_interval(values) == (ordered[k - 1], ordered[n - k])
+    assert median_interval(np.arange(9.0)) == (1.0, 7.0)  # n = 9: x_(2), x_(8), 96.1 %
+
+    rng = np.random.default_rng(7)
+    draws = rng.lognormal(size=(4000, 41))  # true median 1
+    hits = [lo <= 1.0 <= hi for lo, hi in map(median_interval, draws)]
+    assert 0.95 <= np.mean(hits) <= 0.985  # 41 rounds: exact coverage 97.2 %
+
+
+def test_paired_ratios_carry_their_confidence_interval(results):
+    for case in results["cases"]:
+        timed, intervals = case["implementations"], case["ratio_ci95_to_ours"]
+        assert set(intervals) == set(timed) - {"ours"}
+        for name, ci in intervals.items():
+            if not timed[name]["paired"]:
+                assert ci is None
+            elif ci is not None:
+                assert ci[0] <= case["ratios_to_ours"][name] <= ci[1]
+    ratio_targets = [t for t in results["targets"] if "ratio" in t]
+    assert ratio_targets and all("ratio_ci95" in t for t in ratio_targets)
+
+
 def test_printed_targets_count_and_list_the_relative_and_missed_ones():
     from harness.bench.results import _target_lines
 
@@ -239,3 +281,5 @@ def test_printed_targets_count_and_list_the_relative_and_missed_ones():
     listed = [line.split()[0] for line in lines[1:]]
     assert listed == ["a", "c", "d"]  # b met and not relative: left out; e is a time target (the table's column)
     assert "ratio 0.80 MISSED" in lines[1] and "4.0x its floor met" in lines[3]
+    targets[0]["ratio_ci95"] = (0.75, 0.9)
+    assert "ratio 0.80 (95% CI 0.75-0.90) MISSED" in _target_lines(targets)[1]

@@ -11,6 +11,12 @@ from .suite import CaseResult
 SCHEMA = "shbench-bench"
 SCHEMA_VERSION = 1
 SHADE_AHEAD_OF_SPHERICART = 5.0  # issue 16: shading stays 5-10x ahead of sphericart + numpy at its best thread setting
+RATIO_TARGETS = (  # (baseline, target, least ratio baseline / ours, case kind or None for every kind)
+    ("numpy", ">= 10x faster than numpy", 10.0, None),
+    ("ducc0", "at or ahead of ducc0 (ducc0 / ours >= 1)", 1.0, None),
+    ("sphericart", f">= {SHADE_AHEAD_OF_SPHERICART:g}x ahead of sphericart at its best", SHADE_AHEAD_OF_SPHERICART,
+     "shade"),
+)
 
 
 @dataclass
@@ -43,20 +49,12 @@ class BenchResult:
             if c.target_s is not None:
                 out.append({"case": c.id, "target_s": c.target_s, "median_s": c.ours.median_s,
                             "met": c.ours.median_s <= c.target_s})
-        for c in self.cases:
-            if "numpy" in c.timings:
-                ratio = c.ratios()["numpy"]
-                out.append({"case": c.id, "target": ">= 10x faster than numpy", "ratio": ratio, "met": ratio >= 10.0})
-        for c in self.cases:
-            if "ducc0" in c.timings:
-                ratio = c.ratios()["ducc0"]
-                out.append({"case": c.id, "target": "at or ahead of ducc0 (ducc0 / ours >= 1)", "ratio": ratio,
-                            "met": ratio >= 1.0})
-        for c in self.cases:
-            if c.kind == "shade" and "sphericart" in c.timings:
-                ratio = c.ratios()["sphericart"]
-                out.append({"case": c.id, "target": f">= {SHADE_AHEAD_OF_SPHERICART:g}x ahead of sphericart at its best",
-                            "ratio": ratio, "met": ratio >= SHADE_AHEAD_OF_SPHERICART})
+        for name, text, threshold, kind in RATIO_TARGETS:
+            for c in self.cases:
+                if name in c.timings and kind in (None, c.kind):
+                    ratio = c.ratios()[name]
+                    out.append({"case": c.id, "target": text, "ratio": ratio,
+                                "ratio_ci95": c.ratio_intervals()[name], "met": ratio >= threshold})
         for c in self.cases:
             if c.kind == "mc" and c.floor is not None:
                 over = c.ours.median_s / c.floor.seconds(self.rates)
@@ -117,6 +115,15 @@ def _ms(seconds: float) -> str:
     return f"{ms:.2f}"
 
 
+def _ratio(value: float) -> str:
+    return f"{value:.2f}" if value < 10 else f"{value:.1f}"  # ducc0's are near 1
+
+
+def _interval(ci, before: str = "", after: str = "") -> str:
+    """``lo-hi`` of a ratio's confidence interval (:meth:`CaseResult.ratio_intervals`), or "" for none."""
+    return "" if ci is None else f"{before}{_ratio(ci[0])}-{_ratio(ci[1])}{after}"
+
+
 def _target_lines(targets: list[dict]) -> list[str]:
     """'targets: n of m met', then each relative target (ducc0, sphericart, floor) and every missed ratio target
     (the time targets show in the table's target column)."""
@@ -127,7 +134,8 @@ def _target_lines(targets: list[dict]) -> list[str]:
         relative = any(word in t["target"] for word in ("ducc0", "sphericart", "floor"))
         if t["met"] and not relative:
             continue
-        value = (f"{t['measured_over_floor']:.1f}x its floor" if "measured_over_floor" in t else f"ratio {t['ratio']:.2f}")
+        value = (f"{t['measured_over_floor']:.1f}x its floor" if "measured_over_floor" in t else
+                 f"ratio {t['ratio']:.2f}{_interval(t.get('ratio_ci95'), ' (95% CI ', ')')}")
         lines.append(f"  {t['case']:<34} {t['target']}: {value} {'met' if t['met'] else 'MISSED'}")
     return lines
 
@@ -135,15 +143,15 @@ def _target_lines(targets: list[dict]) -> list[str]:
 def format_table(result: BenchResult) -> str:
     """Fixed-width table: one line per implementation, times in ms, ratios to ours."""
     head = (f"{'case':<34} {'implementation':<21} {'median ms':>10} {'min ms':>9} {'n':>3} "
-            f"{'x ours':>8} {'floor ms':>9} {'/floor':>7}  target")
+            f"{'x ours':>8} {'95% CI':>11} {'floor ms':>9} {'/floor':>7}  target")
     lines = [head, "-" * len(head)]
     for c in result.cases:
-        ratios = c.ratios()
+        ratios, intervals = c.ratios(), c.ratio_intervals()
         floor_s = c.floor.seconds(result.rates) if c.floor is not None else None
         for i, (name, t) in enumerate(c.timings.items()):
             label = c.id if i == 0 else ""
             if name == "ours":
-                ratio = ""
+                ratio = ci = ""
                 floor = _ms(floor_s) if floor_s is not None else ""
                 over = f"{t.median_s / floor_s:.1f}" if floor_s else ""
                 target = ""
@@ -151,10 +159,10 @@ def format_table(result: BenchResult) -> str:
                     ok = "met" if t.median_s <= c.target_s else "MISSED"
                     target = f"<= {_ms(c.target_s)} ms {ok}"
             else:
-                ratio = f"{ratios[name]:.2f}x" if ratios[name] < 10 else f"{ratios[name]:.1f}x"  # ducc0 is near 1
+                ratio, ci = f"{_ratio(ratios[name])}x", _interval(intervals[name])
                 floor = over = target = ""
             lines.append(f"{label:<34} {name:<21} {_ms(t.median_s):>10} {_ms(t.min_s):>9} {len(t.seconds):>3} "
-                         f"{ratio:>8} {floor:>9} {over:>7}  {target}")
+                         f"{ratio:>8} {ci:>11} {floor:>9} {over:>7}  {target}")
     r = result.rates
     lines.append("")
     lines.append(f"machine: {result.machine.get('cpu')}, {result.machine.get('drjit_threads')} Dr.Jit threads, "
@@ -191,20 +199,24 @@ def format_table(result: BenchResult) -> str:
 
 def summary_rows(doc: dict) -> tuple[list[str], list[list[str]]]:
     """(header, rows) of a results document for the HTML report: medians, ratios, floors, targets."""
-    header = ["case", "ours ms", "numpy ms (ratio)", "sphericart ms (ratio)", "ducc0 ms (ratio)", "floor ms",
-              "ours / floor", "target"]
+    header = ["case", "ours ms", "numpy ms (ratio, 95% CI)", "sphericart ms (ratio, 95% CI)",
+              "ducc0 ms (ratio, 95% CI)", "floor ms", "ours / floor", "target"]
     rows = []
     for case in doc.get("cases", []):
         impl = case.get("implementations", {})
         ratios = case.get("ratios_to_ours", {})
+        intervals = case.get("ratio_ci95_to_ours", {})
         ours = impl.get("ours", {}).get("median_s")
         if ours is None:
             continue
 
         def other(name):
             t = impl.get(name, {}).get("median_s")
+            if t is None:
+                return ""
             r = ratios.get(name, float("nan"))
-            return f"{_ms(t)} ({r:.2f}x)" if t is not None and r < 10 else (f"{_ms(t)} ({r:.0f}x)" if t is not None else "")
+            ratio = f"{r:.2f}x" if r < 10 else f"{r:.0f}x"
+            return f"{_ms(t)} ({ratio}{_interval(intervals.get(name), ', ')})"
 
         floor = (case.get("floor") or {}).get("seconds")
         target = case.get("target_s")

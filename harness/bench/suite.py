@@ -86,6 +86,24 @@ class Floor:
                 "seconds": self.seconds(rates), "bound": self.bound(rates), "formula": self.formula}
 
 
+def median_interval(values, confidence: float = 0.95) -> tuple[float, float] | None:
+    """Distribution-free confidence interval of the median of ``values``: ``(x_(k), x_(n+1-k))``.
+
+    ``x_(i)`` are the sorted values and k the largest order with coverage
+    ``1 - 2 P(B <= k - 1) >= confidence``, B ~ Binomial(n, 1/2) (the sign-test
+    interval: Conover, *Practical Nonparametric Statistics*, 3rd ed., 3.2).
+    None where n is too small for any such interval (n < 6 at 95 %).
+    """
+    from scipy.stats import binom
+
+    x = np.sort(np.asarray(values, dtype=np.float64))
+    n = x.size
+    k = 0
+    while k + 1 <= n // 2 and 1.0 - 2.0 * binom.cdf(k, n, 0.5) >= confidence:
+        k += 1
+    return None if k == 0 else (float(x[k - 1]), float(x[n - k]))
+
+
 @dataclass
 class CaseResult:
     """One case: its implementations' timings, floor and target."""
@@ -122,10 +140,23 @@ class CaseResult:
                 out[name] = t.median_s / ours.median_s
         return out
 
+    def ratio_intervals(self) -> dict[str, tuple[float, float] | None]:
+        """95 % confidence interval of each paired ratio's median (:func:`median_interval` over the rounds' ratios);
+        None for an implementation not timed in rounds beside ours, or too few rounds."""
+        ours = self.ours
+        out = {}
+        for name, t in self.timings.items():
+            if name != "ours":
+                paired = t.paired and ours.paired and len(t.seconds) == len(ours.seconds)
+                out[name] = median_interval(np.asarray(t.seconds) / np.asarray(ours.seconds)) if paired else None
+        return out
+
     def to_json(self, rates: Rates) -> dict:
         doc = {"id": self.id, "kind": self.kind, "params": self.params,
                "implementations": {name: t.to_json() for name, t in self.timings.items()},
-               "ratios_to_ours": self.ratios()}
+               "ratios_to_ours": self.ratios(),
+               "ratio_ci95_to_ours": {name: None if ci is None else list(ci)
+                                      for name, ci in self.ratio_intervals().items()}}
         if self.floor is not None:
             floor_s = self.floor.seconds(rates)
             doc["floor"] = self.floor.to_json(rates)
