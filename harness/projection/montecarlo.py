@@ -74,6 +74,23 @@ ms without the lookup, 15.9 ms at degree 2; gathering the next iteration's
 texels one iteration ahead (loop-carried, the same bits) gave no gain
 (25.2 against 26.5 ms, then 27.1 against 25.8), so the reads' cost is not
 latency that the loop could hide.
+Measured on the AMD EPYC machine and not kept: one sample per iteration
+instead of four (paired in one process, kernel wall time: degree 2 0.94, 4
+0.98, 8 0.88-0.96 in three runs at 1e5 and 1e6, 10 1.04, 12 1.16, 16 1.27),
+because its 256 float32 additions a segment instead of 64 put the error of
+a constant map's L00 at 2.8e-6 instead of 2.4e-7; one output buffer written
+by scatters instead of 243 rows (Dr.Jit made 243 kernels of the scatters:
+60x slower); the sincos in float32 (0.97, and 6e-6 from numpy's sums).
+Where the time goes at degree 8, 1e6 samples (in-process variants, one
+sample per iteration, kernel wall time 26.2 ms): 14.2 ms with a constant
+radiance instead of the lookup, 23.0 ms with the same lookup on an 8 x 8
+map, 14.8 ms with the basis evaluated but only 3 sums kept, 7.9 ms with
+neither the lookup nor the 243 sums, 10.9 ms at degree 0. So the 243
+loop-carried sums (a load, an FMA and a store on the stack each) are about
+11 ms, the lookup 7 ms (3 ms of it the 8 MiB map's cache misses), the basis
+4 ms. The same 8 MiB texel buffer copied to fresh allocations ran 1.01-1.27x
+as long (paired), with or without huge pages (MADV_COLLAPSE): where the
+allocation lands matters on this VM, as for the shading.
 The kernel is split into work units of :data:`BLOCK_LANES` lanes
 (:func:`_llvm_blocks`) and the uniform draw over threads
 (:func:`_fill_uniform`).
