@@ -175,7 +175,7 @@ def test_error_statistics_on_vectors():
 
 
 # ------------------------------------------------------------ resolution and display
-from harness.metrics import RESOLVED_Z, error_upper_bound, format_error, is_resolved  # noqa: E402
+from harness.metrics import RESOLVED_Z, format_error, is_resolved  # noqa: E402
 
 
 @pytest.mark.parametrize("value, text", [(0.513, "51.3 %"), (0.0284, "2.84 %"), (0.00125, "0.12 %"),

@@ -478,7 +478,7 @@ def _progressive(tmp_path, **gt):
     config = SweepConfig(name="prog", envmaps=("studio",), scenes=("torus",), degrees=(0, 1, 2), samplers=(),
                          windows=("none",), image_degrees=(), perceptual="none",
                          ground_truth=GroundTruthConfig(resolution=16, reference="mitsuba", **gt))
-    result = run_sweep(config, tmp_path, progress=False, write_report=False)
+    run_sweep(config, tmp_path, progress=False, write_report=False)
     doc = json.loads((tmp_path / "results.json").read_text())
     return read_csv(tmp_path / "results.csv"), doc["groups"]["torus / studio"]
 
