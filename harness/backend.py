@@ -66,6 +66,7 @@ def resolve_variant(variant: str = DEFAULT_VARIANT) -> str:
 
 
 THREADS_ENV = "SHBENCH_THREADS"
+MAX_THREADS = 1024  # a thread count above this is a typo (the OS refuses to start that many: a traceback)
 
 
 def _apply_thread_count() -> None:
@@ -75,10 +76,10 @@ def _apply_thread_count() -> None:
         return
     try:
         count = int(value)
-        if count < 1:
+        if not 1 <= count <= MAX_THREADS:
             raise ValueError
     except ValueError:
-        raise UserError(f"{THREADS_ENV} must be a positive integer, got {value!r}") from None
+        raise UserError(f"{THREADS_ENV} must be an integer in 1..{MAX_THREADS}, got {value!r}") from None
     import drjit as dr
 
     dr.set_thread_count(count)

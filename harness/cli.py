@@ -44,6 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     warnings.formatwarning = _one_line_warning
     try:
+        if getattr(args, "output", None) == "":
+            raise UserError("-o/--output is an empty path; name a file or folder")
         return int(args.func(args) or 0)
     except UserError as error:
         print(f"shbench {args.command}: error: {error}", file=sys.stderr)

@@ -14,6 +14,20 @@ from pathlib import Path
 
 from .errors import UserError
 
+def image_stem(scene: str, envmap: str) -> str:
+    """``<scene>__<envmap>``, the start of a point's image file names, with path separators made ``_``.
+
+    Scenes and envmaps may be given as paths (``../maps/sky.exr``): their names keep every other
+    character (``studio@128x64``, ``synthetic:sky`` stay as they were), so no image is written
+    outside the images folder.
+    """
+    return f"{_file_safe(scene)}__{_file_safe(envmap)}"
+
+
+def _file_safe(name: str) -> str:
+    return str(name).replace("/", "_").replace("\\", "_").replace("\0", "_")
+
+
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 

@@ -144,6 +144,8 @@ def test_baseline_of_another_config_fails_with_the_fix(tiny, tmp_path):
     (lambda d: d.update(api_version=99), "api_version 99"),
     (lambda d: d.pop("kind"), "not a shbench gate baseline"),
     (lambda d: d.update(metrics={"x": {"value": "a"}}), "'metrics' must map"),
+    (lambda d: d.update(metrics={"x": {"value": float("nan"), "stderr": float("nan")}}), "finite numbers"),
+    (lambda d: d.update(metrics={"x": {"value": 0.5, "stderr": float("inf")}}), "finite numbers"),
 ])
 def test_bad_baseline_is_a_usage_error(tiny, tmp_path, capsys, edit, message):
     doc = json.loads(load_config(tiny).regression.baseline.read_text())

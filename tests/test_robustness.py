@@ -58,6 +58,8 @@ def run_cli(args, env=None, **kwargs):
     (lambda p: p.write_bytes(b"not an image at all"), "cannot read EXR"),
     (lambda p: write_exr(p, np.ones((8, 8, 3))), "must be 2:1"),
     (lambda p: write_exr(p, np.full((4, 8, 3), np.nan)), "32 invalid texels (32 NaN"),
+    (lambda p: write_exr(p, np.ones((1, 2, 3))), "2 x 1 texels is too small"),
+    (lambda p: write_exr(p, np.full((4, 8, 3), 3e38)), "beyond 1e+18"),
 ])
 def test_envmap_errors_through_the_cli(tmp_path, capsys, make, message):
     path = tmp_path / "map.exr"
@@ -189,6 +191,10 @@ def test_degenerate_triangles_dropped_non_manifold_warned_normals_computed(tmp_p
     (["render", "--scene", "sphere", "--envmap", "studio", "--degree", "1", "--resolution", "0"], "resolution"),
     (["render", "--scene", "nosuch", "--envmap", "studio", "--degree", "1"], "sphere"),
     (["render", "--scene", "sphere", "--envmap", "nosuch", "--degree", "1"], "city, courtyard"),
+    (["sweep", "--quick", "-o", ""], "-o/--output is an empty path"),
+    (["project", "city", "--degree", "1", "-o", ""], "-o/--output is an empty path"),
+    (["compare", ".", ".", "--top", "-5"], "--top must be >= 0"),
+    (["bench", "--threads", "100000", "--only", "shade/512x512/L2"], "--threads must be in 1..1024"),
 ])
 def test_parameter_errors(capsys, argv, message):
     one_line_error(capsys, argv, message)
@@ -210,7 +216,7 @@ def test_degree_beyond_band_limit_warns(tmp_path, capsys):
 def test_threads_env_must_be_positive():
     result = run_cli(["project", "studio", "--degree", "1", "--method", "mc", "--samples", "10"],
                      env={"SHBENCH_THREADS": "zero"})
-    assert result.returncode == 2 and "SHBENCH_THREADS must be a positive integer" in result.stderr
+    assert result.returncode == 2 and "SHBENCH_THREADS must be an integer in 1..1024" in result.stderr
 
 
 # ---------------------------------------------------------------- environment
@@ -312,3 +318,100 @@ def test_results_are_bitwise_identical_across_runs_and_thread_counts(tmp_path):
         assert result.returncode == 0, result.stderr
         tables.append((out / "results.csv").read_bytes())
     assert tables[0] == tables[1] == tables[2]
+
+
+# ------------------------------------------------------------------ sweep folders and configs
+def _tiny_config(tmp_path, **sections) -> Path:
+    """TINY_SWEEP with ``sections``' lines appended to their tables (``{"ground_truth": "seed = -1"}``)."""
+    text = TINY_SWEEP
+    for table, line in sections.items():
+        text = text.replace(f"[{table}]\n", f"[{table}]\n{line}\n") if f"[{table}]" in text else \
+            text + f"\n[{table}]\n{line}\n"
+    path = tmp_path / "tiny.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("sections,message", [
+    ({"ground_truth": "seed = -1"}, "ground_truth.seed must be an integer in [0, 32768)"),
+    ({"ground_truth": 'variant = "scalar_rgb"'}, "ground_truth.variant must be one of"),
+    ({"quadrature": "windows = []"}, "quadrature.windows is empty"),
+    ({"mc": "windows = []"}, "mc.windows is empty"),
+])
+def test_sweep_config_errors_leave_the_folder_as_it_was(tmp_path, capsys, sections, message):
+    out = tmp_path / "out"
+    (out / "points").mkdir(parents=True)
+    (out / "points" / "finished.json").write_text("{}")
+    (out / "sweep.json").write_text('{"config_hash": "before"}')
+    one_line_error(capsys, ["sweep", str(_tiny_config(tmp_path, **sections)), "-o", str(out), "--quiet"], message)
+    assert (out / "points" / "finished.json").is_file()
+    assert (out / "sweep.json").read_text() == '{"config_hash": "before"}'
+
+
+def test_variant_option_checked_before_the_folder_is_touched(tmp_path, capsys):
+    out = tmp_path / "out"
+    one_line_error(capsys, ["sweep", str(_tiny_config(tmp_path)), "-o", str(out), "--variant", "scalar_rgb",
+                            "--quiet"], "variant must be one of auto, llvm_ad_rgb, cuda_ad_rgb")
+    assert not out.exists()
+
+
+def test_seed_count_beyond_the_limit(tmp_path, capsys):
+    config = tmp_path / "seeds.toml"
+    config.write_text(TINY_SWEEP.replace("seeds = 2", "seeds = 100000000000"))
+    one_line_error(capsys, ["sweep", str(config), "-o", str(tmp_path / "out")], "seeds must be a count in 1..100000")
+
+
+def test_output_that_is_a_file(tmp_path, capsys):
+    target = tmp_path / "afile"
+    target.write_text("keep")
+    one_line_error(capsys, ["sweep", str(_tiny_config(tmp_path)), "-o", str(target)], "is a file, not a folder")
+    assert target.read_text() == "keep"
+
+
+def test_an_envmap_without_light_is_refused_by_the_sweep(tmp_path, capsys):
+    black = write_exr(tmp_path / "black.exr", np.zeros((8, 16, 3)))
+    config = tmp_path / "black.toml"
+    config.write_text(TINY_SWEEP.replace('envmaps = ["studio", "sunset"]', f'envmaps = ["{black}"]'))
+    one_line_error(capsys, ["sweep", str(config), "-o", str(tmp_path / "out")], "has no light")
+
+
+def test_image_names_stay_in_the_images_folder():
+    """An envmap or scene given as a path names its images without separators (nothing outside images/)."""
+    from harness.io_utils import image_stem
+    from harness.representations.sweep_points import representation_image_name
+    from harness.sweep.plan import Group
+    from harness.sweep.rotations import turntable_name
+    from harness.sweep.run import gt_image_name, image_name
+
+    group = Group(scene="../scenes/ball.toml", envmap="alt/../../../etc/sky.exr")
+    stem = image_stem(group.scene, group.envmap)
+    names = [image_name(group, "quadrature", "none", None, None, 2), image_name(group, "mc", "none", "sobol", 100, 2),
+             gt_image_name(group, 2, 2), gt_image_name(group, -1, 2), representation_image_name(group, "zh3"),
+             turntable_name(group.scene, group.envmap)]
+    for name in names:
+        assert "/" not in name and "\\" not in name and name.startswith(stem), name
+    assert image_stem("sphere", "studio@128x64") == "sphere__studio@128x64"  # plain names unchanged
+    assert image_stem("sphere", "synthetic:sky") == "sphere__synthetic:sky"
+
+
+def test_damaged_part_is_recomputed_on_resume_and_refused_by_report(tmp_path, capsys):
+    config = _tiny_config(tmp_path)
+    cache = {"SHBENCH_CACHE_DIR": str(tmp_path / "cache")}
+    out = tmp_path / "out"
+    first = run_cli(["sweep", str(config), "-o", str(out), "--quiet"], env=cache)
+    assert first.returncode == 0, first.stderr
+    reference = (out / "results.csv").read_bytes()
+    part = sorted((out / "parts").glob("*.parquet"))[0]
+    part.write_bytes(part.read_bytes()[:100])
+    resumed = run_cli(["sweep", str(config), "-o", str(out), "--resume", "--quiet"], env=cache)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "1 units run, 9 resumed" in resumed.stdout, resumed.stdout  # the damaged unit only
+    assert (out / "results.csv").read_bytes() == reference
+    (out / "results.parquet").write_bytes(b"junk")
+    one_line_error(capsys, ["report", str(out)], "is not a readable Parquet file")
+
+
+def test_malformed_scheduler_address(tmp_path, capsys):
+    pytest.importorskip("distributed")
+    one_line_error(capsys, ["sweep", str(_tiny_config(tmp_path)), "-o", str(tmp_path / "out"), "--executor", "dask",
+                            "--scheduler", "notaurl"], "is not a Dask address")

@@ -46,14 +46,15 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from ..backend import MAX_THREADS
     from ..bench import format_table, run_benchmark
     from ..errors import InputValueError
     from ..io_utils import write_json_atomic
 
     if args.repeats is not None and args.repeats < 1:
         raise InputValueError(f"--repeats must be >= 1, got {args.repeats}")
-    if args.threads is not None and args.threads < 1:
-        raise InputValueError(f"--threads must be >= 1, got {args.threads}")
+    if args.threads is not None and not 1 <= args.threads <= MAX_THREADS:
+        raise InputValueError(f"--threads must be in 1..{MAX_THREADS}, got {args.threads}")
     if not args.scale > 0:
         raise InputValueError(f"--scale must be > 0, got {args.scale}")
 

@@ -52,6 +52,8 @@ def run(args) -> int:
         raise UserError(f"unknown metric {args.metric!r}; choose one of {', '.join(METRICS)}")
     if not 0 < args.alpha < 1:
         raise UserError(f"--alpha must be in (0, 1), got {args.alpha}")
+    if args.top < 0:
+        raise UserError(f"--top must be >= 0 (0: all), got {args.top}")
     if not args.factor >= 1:
         raise UserError(f"--factor must be >= 1, got {args.factor}")
     rows_a = read_csv(f"{args.a}/results.csv")

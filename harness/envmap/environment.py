@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import conventions as cv
+from ..errors import InputValueError
 
 
 def _identity() -> np.ndarray:
@@ -39,12 +40,13 @@ class Environment:
     def __post_init__(self):
         bitmap = np.array(self.bitmap, dtype=np.float32, order="C", copy=True)
         if bitmap.ndim != 3 or bitmap.shape[2] != 3:
-            raise ValueError(f"bitmap must have shape (H, W, 3), got {bitmap.shape}")
+            raise InputValueError(f"envmap {self.name}: bitmap must have shape (H, W, 3), got {bitmap.shape}")
         if bitmap.shape[0] < 2 or bitmap.shape[1] < 1:
-            raise ValueError(f"bitmap of shape {bitmap.shape} is too small")
+            raise InputValueError(f"envmap {self.name}: {bitmap.shape[1]} x {bitmap.shape[0]} texels is too small "
+                                  "(a lat-long map needs at least 2 rows)")
         rot = np.array(self.to_world, dtype=np.float64, copy=True)
         if rot.shape != (3, 3) or not np.allclose(rot @ rot.T, np.eye(3), atol=1e-6):
-            raise ValueError("to_world must be a 3x3 rotation matrix")
+            raise InputValueError("to_world must be a 3x3 rotation matrix")
         bitmap.setflags(write=False)
         rot.setflags(write=False)  # both private and read-only: the content hash is computed once
         object.__setattr__(self, "bitmap", bitmap)

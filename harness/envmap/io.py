@@ -110,6 +110,8 @@ def read_image(path, *, srgb: bool = True) -> np.ndarray:
     return image
 
 
+MAX_RADIANCE = 1e18  # |texel| above this is refused: float32 squares overflow past 1.8e19
+
 #: A negative texel is "small" (lossy-compression noise, zeroed by default) when
 #: ``|v| <= SMALL_NEGATIVE_FRACTION * mean radiance``. Measured on Blender's eight
 #: DWAB-compressed CC0 HDRIs (studiolights/world): the most negative value is
@@ -162,6 +164,11 @@ def check_radiance(image: np.ndarray, where: str, *, sanitize: bool) -> np.ndarr
     ``int |L| dw``. Small values are set to 0 by default, with a warning.
     """
     finite = np.isfinite(image)
+    peak = float(np.max(np.abs(image), where=finite, initial=0.0))
+    if peak > MAX_RADIANCE:
+        raise UserError(f"envmap {where} has texels up to {peak:.3g}, beyond {MAX_RADIANCE:g}: float32 images and "
+                        "their squared errors overflow; scale the map down (errors are relative, so a scale "
+                        "changes no result)")
     negative = finite & (image < 0)
     if finite.all() and not negative.any():
         return image

@@ -65,9 +65,10 @@ def read_baseline(path) -> dict:
                         f"{BASELINE_API_VERSION}; regenerate it with --update-baseline")
     metrics = doc.get("metrics")
     if not isinstance(metrics, dict) or not all(
-            isinstance(m, dict) and isinstance(m.get("value"), (int, float)) and isinstance(m.get("stderr"), (int, float))
+            isinstance(m, dict) and all(isinstance(m.get(k), (int, float)) and not isinstance(m.get(k), bool)
+                                        and math.isfinite(m[k]) for k in ("value", "stderr"))
             for m in metrics.values()):
-        raise UserError(f"baseline {path}: 'metrics' must map names to {{value, stderr}} numbers")
+        raise UserError(f"baseline {path}: 'metrics' must map names to {{value, stderr}} finite numbers")
     return doc
 
 

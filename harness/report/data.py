@@ -200,19 +200,19 @@ def as_report_data(rows) -> ReportData:
 def load_report_data(folder) -> ReportData:
     """Stream a results folder: results.parquet (or an unfinished sweep's parts) in batches, else
     results.csv (folders written before the Parquet files)."""
-    from ..sweep.results import PARQUET_NAME, PARTS_DIR, iter_results, read_csv
+    from ..sweep.results import PARQUET_NAME, PARTS_DIR, iter_results, open_parquet, read_csv
 
     folder = Path(folder)
     if (folder / PARQUET_NAME).is_file() or (folder / PARTS_DIR).is_dir():
         try:
-            import pyarrow.parquet as pq
+            import pyarrow.parquet  # noqa: F401  (without it: results.csv)
         except ImportError:
             pass
         else:
             if (folder / PARQUET_NAME).is_file():
                 # one row group at a time: iter_batches over the whole file read ahead (measured on 1e6 rows:
                 # 180 MiB of Arrow memory at its peak, against 7 MiB a row group at a time)
-                parquet = pq.ParquetFile(folder / PARQUET_NAME)
+                parquet = open_parquet(folder / PARQUET_NAME)
                 return ReportData.from_batches(parquet.read_row_group(i) for i in range(parquet.num_row_groups))
             return ReportData.from_batches(iter_results(folder))  # an unfinished sweep: its parts
     return ReportData.from_batches([read_csv(folder / "results.csv")])

@@ -6,7 +6,7 @@ import html
 import json
 from pathlib import Path
 
-from ..io_utils import write_text_atomic
+from ..io_utils import image_stem, write_text_atomic
 from ..sweep.results import read_results_json
 from . import plots, representations, seed_section
 from .data import load_report_data
@@ -32,7 +32,7 @@ def _grid_models_envmaps(images: Path, scenes, envmaps, degree: int):
     for env in envmaps:
         row = []
         for scene in scenes:
-            base = f"{scene}__{env}"
+            base = image_stem(scene, env)
             row += [_load_png(images / f"{base}__gt.png"),
                     _load_png(images / f"{base}__q-none__L{degree}.png"),
                     _load_png(images / f"{base}__q-none__L{degree}__error.png")]
@@ -42,7 +42,7 @@ def _grid_models_envmaps(images: Path, scenes, envmaps, degree: int):
 
 def _grid_samples_degrees(images: Path, scene, env, sampler, window, counts, degrees, error: bool):
     suffix = "__error" if error else ""
-    base = f"{scene}__{env}"
+    base = image_stem(scene, env)
     rows = [[_load_png(images / f"{base}__q-none__L{d}{suffix}.png") for d in degrees]]
     rows += [[_load_png(images / f"{base}__mc-{sampler}-{window}-N{n}__L{d}{suffix}.png") for d in degrees] for n in counts]
     return _mosaic_png(rows)
@@ -58,7 +58,7 @@ def _grid_transports(images: Path, scene, envmaps, degree: int, main_depth: int,
     gt_names = gt_names or {}
     rows = []
     for env in envmaps:
-        base = f"{scene}__{env}"
+        base = image_stem(scene, env)
         row = []
         for transport, depth in [("unshadowed", main_depth)] + list(prt_depths.items()):
             tag = "" if transport == "unshadowed" else f"-{transport}"

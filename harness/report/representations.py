@@ -14,6 +14,7 @@ import html
 import math
 from pathlib import Path
 
+from ..io_utils import image_stem
 from . import plots
 
 FAMILY_STYLE = {"sh": ("k", "o"), "geomerics": ("tab:orange", "D"), "zh3": ("tab:red", "s"),
@@ -143,7 +144,7 @@ def figure_jobs(rows, images: Path) -> list:
         jobs.append((("floats", scene), "representations:error_vs_floats", ("rows", scene)))
         for env in dict.fromkeys(r["envmap"] for r in reps if r["scene"] == scene):
             jobs.append((("rep-images", scene, env), "representations:images_mosaic",
-                         (images, f"{scene}__{env}", tuple(names))))
+                         (images, image_stem(scene, env), tuple(names))))
     return jobs
 
 
@@ -185,7 +186,7 @@ def section(rows, config: dict, images: Path, figures=None) -> str:
                  f"error maps below each (legend {_img(colorbar_png(), 'error colour bar', 200)}).</p>")
     for scene in dict.fromkeys(r["scene"] for r in reps):
         for env in dict.fromkeys(r["envmap"] for r in reps if r["scene"] == scene):
-            base = f"{scene}__{env}"
+            base = image_stem(scene, env)
             png = drawn(figures, ("rep-images", scene, env), images_mosaic, images, base, tuple(names))
             if png is None:
                 continue

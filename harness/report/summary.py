@@ -84,7 +84,7 @@ def summary_table(rows, groups: dict) -> tuple[list[str], list[list]]:
     shown = [d for d in degrees if d in (0, 1, 2, 4, 8, 12, 16)] or degrees
     samplers = list(dict.fromkeys(k[2] for k in mc_keys))
     n_max = max((k[6] for k in mc_keys), default=None)
-    l_max = max(degrees)
+    l_max = max(degrees, default=None)  # None: no point at all (every group of the sweep failed)
     header = ["scene", "envmap", "reference", "GT noise floor"] + [f"quadrature L={d}" for d in shown]
     header += [f"{s} N={n_max} L={l_max} (median)" for s in samplers]
     by_group = {g: [] for g in data.groups}

@@ -21,13 +21,14 @@ import math
 
 import numpy as np
 
+from ..io_utils import image_stem
 from .base import get_representation
 
 SPHERE_NORMALS = 4096
 
 
 def representation_image_name(group, name: str) -> str:
-    return f"{group.scene}__{group.envmap}__rep-{name}"
+    return f"{image_stem(group.scene, group.envmap)}__rep-{name}"
 
 
 def _fit_coefficients(ctx) -> np.ndarray:

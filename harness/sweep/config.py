@@ -84,6 +84,7 @@ DEFAULT_CONFIG = CONFIGS_DIR / "default-sweep.toml"
 GT_SAMPLERS = ("multijitter", "stratified", "ldsampler", "orthogonal", "independent")
 PERCEPTUAL = ("none", "quadrature", "first-seed", "all")
 IMAGES = ("shown", "all")
+MAX_SEED_COUNT = 100_000  # `seeds = N`: a count above this is a typo, not a sweep
 TRANSPORTS = ("unshadowed", "shadowed", "interreflected")
 PRT_TRANSPORTS = TRANSPORTS[1:]
 
@@ -327,6 +328,12 @@ def validate(c: SweepConfig) -> None:
         raise UserError("nothing to sweep: enable quadrature or list MC samplers")
     object.__setattr__(c, "windows", _names(c.windows, "quadrature.windows", sh_windows.WINDOW_NAMES))
     object.__setattr__(c, "mc_windows", _names(c.mc_windows, "mc.windows", sh_windows.WINDOW_NAMES))
+    if c.quadrature and not c.windows:
+        raise UserError('quadrature.windows is empty: list at least one window ("none" is plain truncation), '
+                        "or set quadrature.enabled = false")
+    if c.samplers and not c.mc_windows:
+        raise UserError('mc.windows is empty: list at least one window ("none" is plain truncation), '
+                        "or set mc.samplers = []")
     if c.mc_degrees:
         object.__setattr__(c, "mc_degrees", _degree_subset(c.mc_degrees, "mc.degrees", c.degrees))
     else:
@@ -361,6 +368,14 @@ def validate(c: SweepConfig) -> None:
     if g.max_spp < g.spp:
         raise UserError(f"ground_truth.max_spp ({g.max_spp}) must be >= ground_truth.spp ({g.spp})")
     object.__setattr__(g, "target_noise", float(g.target_noise))
+    if isinstance(g.seed, bool) or not isinstance(g.seed, int) or not 0 <= g.seed < 2**15:
+        raise UserError(f"ground_truth.seed must be an integer in [0, 32768) (Mitsuba's 32-bit seeds hold the "
+                        f"pass and half too), got {g.seed!r}")
+    from ..render.groundtruth import VARIANTS as GT_VARIANTS
+
+    if g.variant not in GT_VARIANTS:
+        raise UserError(f"ground_truth.variant must be one of {', '.join(GT_VARIANTS)} (vectorised, for whole-image "
+                        f"G-buffers), got {g.variant!r}")
     if g.reference not in REFERENCES:
         raise UserError(f"ground_truth.reference must be one of {', '.join(REFERENCES)} (auto: the exact reference "
                         f"on convex scenes), got {g.reference!r}")
@@ -445,8 +460,8 @@ def from_dict(doc: dict, source: str = "config") -> SweepConfig:
     if "seeds" in doc:
         seeds = doc["seeds"]
         if isinstance(seeds, int) and not isinstance(seeds, bool):
-            if seeds < 1:
-                raise UserError(f"{source}: seeds must be >= 1 (a count) or a list, got {seeds}")
+            if not 1 <= seeds <= MAX_SEED_COUNT:
+                raise UserError(f"{source}: seeds must be a count in 1..{MAX_SEED_COUNT} or a list, got {seeds}")
             seeds = list(range(seeds))
         kwargs["seeds"] = seeds
     if "quadrature" in doc:

@@ -140,6 +140,8 @@ class DaskExecutor:
                 self.client = Client(self.cluster)
         except (OSError, TimeoutError) as error:
             raise UserError(f"cannot reach the Dask scheduler {scheduler or '(local cluster)'}: {error}") from None
+        except ValueError as error:  # a malformed address: distributed parses it before connecting
+            raise UserError(f"--scheduler {scheduler!r} is not a Dask address (tcp://HOST:PORT): {error}") from None
 
     def describe(self) -> dict:
         info = self.client.scheduler_info()

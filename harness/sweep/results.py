@@ -177,10 +177,14 @@ def read_results_json(path) -> dict:
 
     path = Path(path)
     doc = read_json(path, "results file", "is this a shbench results folder?")
-    version = doc.get("api_version")
+    version = doc.get("api_version") if isinstance(doc, dict) else None
     if version not in READABLE_API_VERSIONS:
         raise UserError(f"{path} has results api_version {version!r}; this shbench reads versions "
                         f"{', '.join(map(str, READABLE_API_VERSIONS))}; re-run the sweep")
+    for key in ("provenance", "groups"):
+        if not isinstance(doc.get(key), dict):
+            raise UserError(f"{path}: {key!r} is missing or not a table; is this a shbench results file? "
+                            "(re-run the sweep)")
     return doc
 
 
@@ -232,6 +236,25 @@ def write_part(path, rows: list[dict]) -> None:
     _, pq = _pyarrow()
     with atomic_path(path) as tmp:
         pq.write_table(rows_to_table(rows), tmp)
+
+
+def part_row_count(path) -> int | None:
+    """The number of rows in a part file, or None where it cannot be read as Parquet."""
+    _, pq = _pyarrow()
+    try:
+        return pq.ParquetFile(path).metadata.num_rows
+    except (OSError, ValueError):  # pyarrow's ArrowInvalid is a ValueError
+        return None
+
+
+def open_parquet(path):
+    """``pyarrow.parquet.ParquetFile(path)``; a damaged file is a one-line :class:`UserError`."""
+    _, pq = _pyarrow()
+    try:
+        return pq.ParquetFile(path)
+    except (OSError, ValueError) as error:
+        raise UserError(f"{path} is not a readable Parquet file ({str(error).splitlines()[0]}); "
+                        "run the sweep again (--resume recomputes damaged parts)") from None
 
 
 def read_part(path, columns=None) -> list[dict]:
@@ -335,7 +358,7 @@ def iter_results(folder, columns=None, batch_size: int = 65536):
     has not finished, its per-unit ``parts/`` in plan order. ``columns``
     selects columns (default: all of :data:`COLUMNS`); memory is one batch.
     """
-    _, pq = _pyarrow()
+    _pyarrow()  # a clear error where pyarrow is missing
     files, _ = _results_source(folder)
     if columns is not None:
         unknown = [c for c in columns if c not in COLUMNS]
@@ -343,17 +366,17 @@ def iter_results(folder, columns=None, batch_size: int = 65536):
             raise UserError(f"unknown results column(s) {', '.join(unknown)}; known: {', '.join(COLUMNS)}")
         columns = list(columns)
     for path in files:
-        yield from pq.ParquetFile(path).iter_batches(batch_size=batch_size, columns=columns)
+        yield from open_parquet(path).iter_batches(batch_size=batch_size, columns=columns)
 
 
 def read_metadata(folder) -> dict:
     """What describes a results folder's rows: results.json's document if there is one, else the
     provenance stored in the Parquet file; ``complete`` says whether the sweep finished."""
-    _, pq = _pyarrow()
+    _pyarrow()
     folder = Path(folder)
     files, complete = _results_source(folder)
     meta = {}
-    stored = pq.read_schema(files[0]).metadata or {}
+    stored = open_parquet(files[0]).schema_arrow.metadata or {}
     if METADATA_KEY in stored:
         meta["provenance"] = json.loads(stored[METADATA_KEY])
     elif (folder / "sweep.json").is_file():

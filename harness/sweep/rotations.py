@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
+from ..io_utils import image_stem
 
 # read back by harness.report.seed_section.read_rotations_csv (the report reads data, not sweep code)
 COLUMNS = ("scene", "envmap", "axis", "rotation_degrees", "degree", "rel_rmse", "rel_rmse_debiased",
@@ -96,7 +97,7 @@ def study_of(config) -> RotationStudy | None:
 
 
 def turntable_name(scene: str, envmap: str) -> str:
-    return f"{scene}__{envmap}__turntable.png"
+    return f"{image_stem(scene, envmap)}__turntable.png"
 
 
 def compute_rotation_group(scene: str, envmap: str, study: RotationStudy, ground_truth, *, sanitize: bool = False,

@@ -38,11 +38,11 @@ from .. import __version__, backend
 from ..conventions import n_coefficients, rec709_luminance
 from ..errors import UserError
 from ..metrics import finite_or_none as _finite, judged_statistics, point_statistics
-from ..io_utils import write_json_atomic
+from ..io_utils import image_stem, read_json, write_json_atomic
 from .config import SweepConfig
 from .plan import Group, Unit, plan
-from .results import COLUMNS, PARQUET_NAME, PARTS_DIR, ResultsWriter, read_csv, read_part, write_part, \
-    write_results_json
+from .results import COLUMNS, PARQUET_NAME, PARTS_DIR, ResultsWriter, part_row_count, read_csv, read_part, \
+    write_part, write_results_json
 
 POINTS_DIR = "points"
 IMAGES_DIR = "images"
@@ -624,7 +624,7 @@ def _stores_images(unit: Unit, config: SweepConfig) -> bool:
     """Whether the unit's points at ``image_degrees`` write images (``report.images``): by default those
     the report shows, the unwindowed quadrature (PRT comparison included) and the first MC sampler's
     first seed; with "all" also every quadrature window and every sampler's first seed."""
-    shown_window = unit.window == ("none" if "none" in config.windows else config.windows[0])
+    shown_window = bool(config.windows) and unit.window == ("none" if "none" in config.windows else config.windows[0])
     if unit.transport != "unshadowed":  # PRT: the comparison images, quadrature without window
         return unit.method == "quadrature" and shown_window
     every = config.images == "all"
@@ -639,13 +639,13 @@ def image_name(group: Group, method: str, window: str, sampler, n_samples, degre
     tag = f"q-{window}" if method == "quadrature" else f"mc-{sampler}-{window}-N{n_samples}"
     if transport != "unshadowed":
         tag += f"-{transport}"
-    return f"{group.scene}__{group.envmap}__{tag}__L{degree}"
+    return f"{image_stem(group.scene, group.envmap)}__{tag}__L{degree}"
 
 
 def gt_image_name(group: Group, max_depth: int, main_depth: int) -> str:
     """``<scene>__<envmap>__gt`` for the main GT; ``__gt-depth<d>`` (``-depthinf`` for -1) for the others."""
     suffix = "" if max_depth == main_depth else f"-depth{'inf' if max_depth == -1 else max_depth}"
-    return f"{group.scene}__{group.envmap}__gt{suffix}"
+    return f"{image_stem(group.scene, group.envmap)}__gt{suffix}"
 
 
 def _point_images(ctx, unit, n_samples, degree, image, judge: Judge) -> list:
@@ -756,10 +756,13 @@ def _load_unit(out: Path, unit: Unit, config_hash: str):
         return None  # written atomically, so this is foreign damage: recompute
     if doc.get("config_hash") != config_hash or doc.get("unit_id") != unit.unit_id:
         return None
-    if not _part_file(out, unit).is_file():
+    part = _part_file(out, unit)
+    if not part.is_file():
         if "rows" not in doc:
             return None  # its part was removed: recompute
-        write_part(_part_file(out, unit), doc["rows"])  # a unit written before the parts existed
+        write_part(part, doc["rows"])  # a unit written before the parts existed
+    elif part_row_count(part) != doc.get("n_rows", doc.get("rows") and len(doc["rows"])):
+        return None  # a damaged or foreign part (parts are written atomically): recompute
     doc.pop("rows", None)
     return doc
 
@@ -831,13 +834,27 @@ def compute_group(group: Group, units: list[Unit], config: SweepConfig):
         yield UnitResult(unit, doc, images)
 
 
+def _validate_ground_truth(config: SweepConfig) -> None:
+    """The GT settings of every depth the sweep renders, checked before anything is written
+    (``--variant`` replaces the config's variant after the config was loaded)."""
+    from ..render.groundtruth import GroundTruthSettings, validate_settings
+
+    g = config.ground_truth
+    for transport in ("unshadowed",) + tuple(config.prt_transports):
+        validate_settings(GroundTruthSettings(spp=g.spp, sampler=g.sampler, seed=g.seed,
+                                              max_depth=config.gt_max_depth(transport), variant=g.variant))
+
+
 def _validate_inputs(config: SweepConfig) -> None:
     """Fail fast, before any rendering, on names that do not resolve."""
     from ..envmap import load_environment
     from ..scene import load_scene
 
     for name in config.envmaps:
-        load_environment(name, sanitize=config.sanitize)
+        env = load_environment(name, sanitize=config.sanitize)
+        if not np.any(env.bitmap > 0):
+            raise UserError(f"envmap {name} has no light (no texel above 0): every error relative to its ground "
+                            "truth is undefined; drop it from envmaps")
     for name in config.all_scenes:
         load_scene(name)
     for name in getattr(config, "rotation_envmaps", ()):
@@ -865,6 +882,9 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
 
     start = time.perf_counter()
     out = Path(output)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"-o {out} is a file, not a folder; name a results folder")
+    _validate_ground_truth(config)
     variant = backend.use_variant(config.ground_truth.variant)
     executor = executor or LocalExecutor()
     _validate_inputs(config)
@@ -872,7 +892,8 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
     config_hash = config.config_hash()
     manifest_path = out / "sweep.json"
     if resume and manifest_path.is_file():
-        previous = json.loads(manifest_path.read_text()).get("config_hash")
+        manifest = read_json(manifest_path, "sweep manifest", "drop --resume to start the sweep again")
+        previous = manifest.get("config_hash") if isinstance(manifest, dict) else None
         if previous != config_hash:
             raise UserError(f"{out} holds a sweep of another config ({previous} != {config_hash}); "
                             "drop --resume or choose another -o")
