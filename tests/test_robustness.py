@@ -415,3 +415,10 @@ def test_malformed_scheduler_address(tmp_path, capsys):
     pytest.importorskip("distributed")
     one_line_error(capsys, ["sweep", str(_tiny_config(tmp_path)), "-o", str(tmp_path / "out"), "--executor", "dask",
                             "--scheduler", "notaurl"], "is not a Dask address")
+
+
+def test_summary_of_a_sweep_whose_every_group_failed():
+    from harness.report.summary import summary_table
+
+    header, rows = summary_table([], {})
+    assert rows == [] and header[:4] == ["scene", "envmap", "reference", "GT noise floor"]
