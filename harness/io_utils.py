@@ -24,6 +24,11 @@ def image_stem(scene: str, envmap: str) -> str:
     return f"{_file_safe(scene)}__{_file_safe(envmap)}"
 
 
+def missing_file(path: Path) -> str:
+    """Why ``path`` cannot be read as a file, for a message: "is a folder, not a file" or "does not exist"."""
+    return "is a folder, not a file" if path.is_dir() else "does not exist"
+
+
 def _file_safe(name: str) -> str:
     return str(name).replace("/", "_").replace("\\", "_").replace("\0", "_")
 
@@ -85,7 +90,7 @@ def read_toml(path, what: str) -> dict:
 
     path = Path(path)
     if not path.is_file():
-        raise UserError(f"{what} {path} does not exist")
+        raise UserError(f"{what} {path} {missing_file(path)}")
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as error:
@@ -102,7 +107,7 @@ def read_json(path, what: str, fix: str = ""):
     path = Path(path)
     tail = f"; {fix}" if fix else ""
     if not path.is_file():
-        raise UserError(f"{what} {path} does not exist{tail}")
+        raise UserError(f"{what} {path} {missing_file(path)}{tail}")
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as error:

@@ -195,6 +195,9 @@ def test_degenerate_triangles_dropped_non_manifold_warned_normals_computed(tmp_p
     (["project", "city", "--degree", "1", "-o", ""], "-o/--output is an empty path"),
     (["compare", ".", ".", "--top", "-5"], "--top must be >= 0"),
     (["bench", "--threads", "100000", "--only", "shade/512x512/L2"], "--threads must be in 1..1024"),
+    (["bench", "-o", ".", "--only", "shade/512x512/L2"], "-o . is a folder; name the JSON file"),
+    (["project", "harness", "--degree", "1"], "envmap file harness is a folder, not a file"),
+    (["sweep", "harness", "-o", "/nonexistent/x"], "sweep config harness is a folder, not a file"),
 ])
 def test_parameter_errors(capsys, argv, message):
     one_line_error(capsys, argv, message)

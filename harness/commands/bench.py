@@ -46,6 +46,8 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from pathlib import Path
+
     from ..backend import MAX_THREADS
     from ..bench import format_table, run_benchmark
     from ..errors import InputValueError
@@ -63,6 +65,10 @@ def run(args) -> int:
 
         out = "reports/bigsweep/bench.json" if args.output == DEFAULT_OUTPUT else args.output
         return bigsweep_main(["-o", out, "--sizes", args.bigsweep])
+
+    output = Path(args.output)
+    if output.is_dir():  # checked now, not after minutes of timing
+        raise InputValueError(f"-o {output} is a folder; name the JSON file to write")
 
     def progress(line):
         print(f"  {line}", file=sys.stderr, flush=True)

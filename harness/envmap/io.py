@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputValueError, UserError
+from ..io_utils import missing_file
 from .cubemap import CubeMap, from_cross, to_latlong
 from .environment import Environment
 
@@ -88,7 +89,7 @@ def read_image(path, *, srgb: bool = True) -> np.ndarray:
     """Linear RGB image (H, W, 3) float32 from an EXR, a Radiance HDR or an LDR file."""
     path = Path(path)
     if not path.is_file():
-        raise UserError(f"envmap file {path} does not exist")
+        raise UserError(f"envmap file {path} {missing_file(path)}")
     suffix = path.suffix.lower()
     if suffix in EXR_SUFFIXES:
         image = _read_exr(path)
