@@ -8,6 +8,8 @@ becomes one line on stderr and exit status 2; a real bug keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
 import importlib
 import signal
 import sys
@@ -53,6 +55,41 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"shbench {args.command}: {INTERRUPTED}", file=sys.stderr)
         return 130
+    except RuntimeError as error:
+        if not _caused_by_interrupt(error):
+            raise
+        print(f"shbench {args.command}: {INTERRUPTED}", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # `shbench ... | head`: the reader has gone; so does the output, quietly
+        _stdout_to_devnull()
+        return 141
+    except OSError as error:
+        if error.errno != errno.ENOSPC or error.filename is not None:
+            raise
+        _stdout_to_devnull()
+        print(f"shbench {args.command}: error: writing the output failed ({error.strerror})", file=sys.stderr)
+        return 2
+
+
+def _caused_by_interrupt(error: BaseException) -> bool:
+    """Whether a Ctrl-C is behind ``error``: Dr.Jit wraps one that lands while it records a frozen function
+    in a RuntimeError ("error encountered while recording a frozen function")."""
+    seen = set()
+    while error is not None and id(error) not in seen:
+        if isinstance(error, KeyboardInterrupt):
+            return True
+        seen.add(id(error))
+        error = error.__cause__ or error.__context__
+    return False
+
+
+def _stdout_to_devnull() -> None:
+    """Point stdout at /dev/null so that the interpreter's last flush does not fail again."""
+    import os
+
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
 
 
 def run() -> int:

@@ -124,10 +124,11 @@ def rotation_matrix(axis, degrees: float) -> np.ndarray:
     if degrees == 0.0:
         return np.eye(3)
     a = np.asarray(axis, dtype=np.float64)
-    norm = np.linalg.norm(a)
-    if norm == 0.0:
+    largest = np.max(np.abs(a))
+    if not largest > 0.0:
         raise ValueError("rotation axis must be non-zero")
-    x, y, z = a / norm
+    a = a / largest  # first: the norm of a tiny axis (1e-300, 0, 0) would underflow to 0
+    x, y, z = a / np.linalg.norm(a)
     t = np.radians(degrees)
     c, s, C = np.cos(t), np.sin(t), 1.0 - np.cos(t)
     return np.array([

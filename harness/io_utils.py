@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -39,20 +40,37 @@ os.umask(_UMASK)
 
 @contextlib.contextmanager
 def atomic_path(path, suffix: str | None = None):
-    """Yield a temporary path beside ``path``; on success rename it into place."""
+    """Yield a temporary path beside ``path``; on success rename it into place.
+
+    A symbolic link is followed (the file it names is replaced, the link kept). A device, FIFO or
+    socket (``-o /dev/null``) is never replaced: the finished temporary file, written elsewhere,
+    is copied into it.
+    """
     path = Path(path)
+    if path.is_symlink():
+        path = Path(os.path.realpath(path))
+    special = path.exists() and not path.is_file() and not path.is_dir()
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix, dir=path.parent)
+        if not special:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix,
+                                   dir=None if special else path.parent)
         os.close(fd)
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; results are meant to be shared
     except PermissionError:
         raise UserError(f"no permission to write in {path.parent}; choose another output folder with -o") from None
+    except (FileExistsError, NotADirectoryError):
+        raise UserError(f"cannot write {path}: a part of {path.parent} is a file, not a folder") from None
     except OSError as error:
         raise UserError(f"cannot write {path}: {error.strerror}") from None
     try:
         yield Path(tmp)
-        os.replace(tmp, path)
+        if special:
+            with open(tmp, "rb") as source, open(path, "wb") as target:
+                shutil.copyfileobj(source, target)
+            os.unlink(tmp)
+        else:
+            os.replace(tmp, path)
     except OSError as error:
         with contextlib.suppress(OSError):
             os.unlink(tmp)

@@ -45,6 +45,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .conventions import rec709_luminance
+from .errors import InputValueError
 
 LUMINANCE = np.array([0.212671, 0.715160, 0.072169])
 CHANNELS = ("r", "g", "b", "luminance")
@@ -249,7 +250,8 @@ def _validate(reference, estimate, mask, noise_variance):
     if m.shape != y.shape[:2]:
         raise ValueError(f"mask must have shape {y.shape[:2]}, got {m.shape}")
     if not m.any():
-        raise ValueError("mask selects no pixel: the shape covers none of the image")
+        raise InputValueError("the shape covers no pixel of the image: check the scene's camera (position, "
+                              "target, fov) and size, or raise the resolution")
     var = None
     if noise_variance is not None:
         var = np.asarray(noise_variance, dtype=np.float64)
@@ -408,12 +410,15 @@ def ssim_masked(reference, estimate, mask, exposure: float) -> float:
 
 
 def flip_masked(reference, estimate, mask) -> float:
-    """Mean HDR-FLIP (``flip-evaluator``) over ``mask``; outside the mask both are black."""
+    """Mean HDR-FLIP (``flip-evaluator``) over ``mask``; outside the mask both are black. NaN where the
+    reference is black over the whole mask (FLIP's exposures are relative to the reference)."""
     import flip_evaluator
 
     m = np.asarray(mask, bool)
     ref = np.ascontiguousarray(np.where(m[..., None], reference, 0.0), dtype=np.float32)
     test = np.ascontiguousarray(np.where(m[..., None], np.maximum(estimate, 0.0), 0.0), dtype=np.float32)
+    if not np.any(ref > 0):  # HDR-FLIP's exposure range is empty: flip-evaluator aborts the process
+        return float("nan")
     # applyMagma defaults to True, which returns a *coloured* map: ask for the raw values
     error_map, _, _ = flip_evaluator.evaluate(ref, test, "HDR", applyMagma=False)
     error_map = np.asarray(error_map, dtype=np.float64)

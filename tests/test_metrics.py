@@ -159,7 +159,7 @@ def test_tone_map_is_monotone_and_bounded():
     ({"reference": np.zeros((4, 4)), "estimate": np.zeros((4, 4))}, "reference must be an"),
     ({"reference": np.zeros((4, 4, 3)), "estimate": np.zeros((4, 5, 3))}, "estimate shape"),
     ({"reference": np.zeros((4, 4, 3)), "estimate": np.zeros((4, 4, 3)), "mask": np.zeros((4, 4), bool)},
-     "mask selects no pixel"),
+     "the shape covers no pixel"),
     ({"reference": np.zeros((4, 4, 3)), "estimate": np.zeros((4, 4, 3)), "noise_variance": np.zeros((4, 4))},
      "noise_variance must have shape"),
 ])

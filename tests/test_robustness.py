@@ -425,3 +425,97 @@ def test_summary_of_a_sweep_whose_every_group_failed():
 
     header, rows = summary_table([], {})
     assert rows == [] and header[:4] == ["scene", "envmap", "reference", "GT noise floor"]
+
+
+# ------------------------------------------------------------------ found by probing the CLI
+def test_output_onto_a_device_or_a_link_is_written_through_not_replaced(tmp_path):
+    from harness.io_utils import write_text_atomic
+
+    write_text_atomic(os.devnull, "x")
+    assert Path(os.devnull).is_char_device()
+    if Path("/dev/full").exists():
+        with pytest.raises(UserError, match="No space left"):
+            write_text_atomic("/dev/full", "x")
+        assert Path("/dev/full").is_char_device()
+    target = tmp_path / "target.json"
+    target.write_text("old")
+    link = tmp_path / "link.json"
+    link.symlink_to(target.name)
+    write_text_atomic(link, "new")
+    assert link.is_symlink() and target.read_text() == "new"
+    with pytest.raises(UserError, match="is a file, not a folder"):
+        write_text_atomic(target / "x.json", "y")
+
+
+def test_few_spp_on_a_large_image_never_renders_a_pass_of_zero_spp(monkeypatch):
+    from harness.render import groundtruth
+
+    counts = []
+    monkeypatch.setattr(groundtruth, "render_pass", lambda scene, spp, seed: (counts.append(spp) or np.ones((1, 1, 4)), spp))
+    groundtruth.render_half(None, 1, 0, 9_000_000)  # 9e6 samples: two passes by the sample limit, but 1 spp
+    assert counts == [1]
+    counts.clear()
+    groundtruth.render_half(None, 4, 0, 9_000_000)  # 5 passes by the limit, at most 4 of 1 spp
+    assert counts == [1, 1, 1, 1]
+    counts.clear()
+    groundtruth.render_half(None, 4, 0, 2_000_000)  # under the limit: one pass
+    assert counts == [4]
+
+
+def test_flip_of_a_black_reference_is_nan_not_an_abort():
+    from harness.metrics import flip_masked
+
+    mask = np.ones((8, 8), bool)
+    assert np.isnan(flip_masked(np.zeros((8, 8, 3)), np.ones((8, 8, 3)), mask))
+
+
+def test_negative_mc_seed_and_tiny_rotation_axis():
+    from harness.conventions import rotation_matrix
+    from harness.envmap import synthetic
+    from harness.projection.montecarlo import project_mc
+
+    with pytest.raises(UserError, match="MC seed must be an integer >= 0"):
+        project_mc(synthetic.constant(1.0, height=8), 1, "uniform", [10], -1)
+    np.testing.assert_allclose(rotation_matrix([1e-300, 0, 0], 90), rotation_matrix([1, 0, 0], 90))
+
+
+def test_mc_projection_too_large_for_memory_is_refused(monkeypatch):
+    from harness.projection import montecarlo
+
+    pages = {"SC_PHYS_PAGES": 6 * 2**20, "SC_PAGE_SIZE": 4096}  # 24 GiB
+    monkeypatch.setattr(os, "sysconf", lambda name: pages[name])
+    with pytest.raises(UserError, match="needs about .* GiB"):
+        montecarlo._check_memory(64, 10**8)
+    montecarlo._check_memory(8, 10**8)  # 8 GiB of sums and samples: allowed
+
+
+def test_ctrl_c_wrapped_by_drjit_is_an_interrupt():
+    from harness.cli import _caused_by_interrupt
+
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as interrupt:
+            raise RuntimeError("record(): error encountered while recording a frozen function") from interrupt
+    except RuntimeError as error:
+        assert _caused_by_interrupt(error)
+    assert not _caused_by_interrupt(RuntimeError("a real bug"))
+
+
+def test_output_into_a_closed_pipe_is_quiet():
+    result = subprocess.run(" ".join(SHBENCH + ["project", "city", "--degree", "64"]) + " | head -c 1",
+                            shell=True, capture_output=True, text=True, timeout=300,
+                            executable="/bin/bash")
+    assert "Traceback" not in result.stderr and "BrokenPipe" not in result.stderr, result.stderr
+
+
+def test_16_bit_grey_png_and_float_tiff_keep_their_values(tmp_path):
+    from PIL import Image
+
+    from harness.envmap.io import read_image
+
+    Image.fromarray(np.full((4, 8), 32896, np.uint16)).save(tmp_path / "g16.png")
+    Image.fromarray(np.full((4, 8), 128, np.uint8)).save(tmp_path / "g8.png")
+    Image.fromarray(np.full((4, 8), 2.5, np.float32)).save(tmp_path / "f.tif")
+    np.testing.assert_allclose(read_image(tmp_path / "g16.png"), read_image(tmp_path / "g8.png"), rtol=1e-6)
+    np.testing.assert_array_equal(read_image(tmp_path / "f.tif"), np.full((4, 8, 3), 2.5, np.float32))

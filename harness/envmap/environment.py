@@ -125,3 +125,11 @@ def bilinear_lookup(bitmap: np.ndarray, u, v) -> np.ndarray:
     top = b[j0, i0] * (1 - fx) + b[j0, i1] * fx
     bottom = b[j1, i0] * (1 - fx) + b[j1, i1] * fx
     return top * (1 - fy) + bottom * fy
+
+
+def require_light(env: Environment, name: str, fix: str) -> Environment:
+    """``env``, or a one-line :class:`UserError` where no texel is above 0 (every relative error is undefined)."""
+    if not np.any(env.bitmap > 0):
+        raise InputValueError(f"envmap {name} has no light (no texel above 0): every error relative to its ground "
+                              f"truth is undefined; {fix}")
+    return env

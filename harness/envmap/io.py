@@ -78,11 +78,25 @@ def _read_ldr(path: Path, srgb: bool) -> np.ndarray:
 
     try:
         with Image.open(path) as im:
-            im = im.convert("RGB")
-            data = np.asarray(im, dtype=np.float64) / 255.0
+            if im.mode == "F":  # a float (TIFF) image holds linear values: no sRGB curve, no 8-bit scale
+                gray = np.asarray(im, dtype=np.float32)
+                return np.repeat(gray[..., None], 3, axis=2)
+            if im.mode.startswith("I"):  # 16-bit grey (PNG, TIFF): I;16, I;16B, ..., or I from a 16-bit PNG
+                data = np.repeat(np.asarray(im, dtype=np.float64)[..., None] / 65535.0, 3, axis=2)
+            else:
+                if _is_16_bit_png(path):
+                    warnings.warn(f"envmap {path}: a 16-bit colour PNG is read at 8 bits a channel (Pillow); "
+                                  "save it as EXR for its full precision", stacklevel=4)
+                data = np.asarray(im.convert("RGB"), dtype=np.float64) / 255.0
     except (UnidentifiedImageError, OSError, ValueError) as error:
         raise UserError(f"cannot read image {path}: {error}") from None
     return (srgb_to_linear(data) if srgb else data).astype(np.float32)
+
+
+def _is_16_bit_png(path: Path) -> bool:
+    with open(path, "rb") as f:
+        head = f.read(26)
+    return head[:8] == b"\x89PNG\r\n\x1a\n" and len(head) == 26 and head[24] == 16
 
 
 def read_image(path, *, srgb: bool = True) -> np.ndarray:

@@ -235,9 +235,9 @@ class Measurements:
 def load_lighting(lighting: Lighting):
     """The Environment of a gate lighting name (block-averaged to ``size`` if given)."""
     from ..envmap import load_environment
-    from ..envmap.environment import Environment
+    from ..envmap.environment import Environment, require_light
 
-    env = load_environment(lighting.name)
+    env = require_light(load_environment(lighting.name), lighting.name, "the gate judges errors relative to it")
     if lighting.size is None:
         return env
     width, height = lighting.size

@@ -111,6 +111,7 @@ import numpy as np
 from .. import backend
 from .. import conventions as cv
 from ..envmap.environment import Environment
+from ..errors import InputValueError
 
 SAMPLERS = ("uniform", "stratified", "sobol", "importance")
 NESTED_SAMPLERS = ("uniform", "sobol", "importance")
@@ -570,6 +571,26 @@ def _grid_segments(n: int):
     return starts, np.minimum(starts + SEGMENT, n)
 
 
+def _check_memory(degree: int, n: int) -> None:
+    """Refuse, in one line, a projection whose per-segment sums would not fit in half the machine's memory.
+
+    The kernel keeps 3 (L+1)^2 float32 sums per :data:`SEGMENT` samples (read back as float64), beside
+    the samples' 16-32 bytes: degree 64 with 1e8 samples would need 37 GiB of sums.
+    """
+    import os
+
+    segments = -(-n // SEGMENT) + 8
+    need = 12.0 * 3 * (degree + 1) ** 2 * segments + 32.0 * n
+    try:
+        memory = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return
+    if need > 0.5 * memory:
+        raise InputValueError(f"MC projection to degree {degree} with {n:,} samples needs about "
+                              f"{need / 2**30:.1f} GiB (3 (L+1)^2 sums per {SEGMENT} samples), more than half of "
+                              f"this machine's {memory / 2**30:.0f} GiB; use fewer samples or a lower degree")
+
+
 def project_mc(env: Environment, degree: int, sampler: str, n_samples, seed: int) -> dict[int, np.ndarray]:
     """MC coefficients {N: ((L+1)^2, 3)} for every N in ``n_samples``.
 
@@ -581,8 +602,11 @@ def project_mc(env: Environment, degree: int, sampler: str, n_samples, seed: int
     every N gets the same float32 segment sums as a run of N alone.
     """
     counts = sorted({int(n) for n in np.atleast_1d(n_samples)})
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputValueError(f"MC seed must be an integer >= 0 (numpy's PCG64 seed), got {seed!r}")
     if sampler not in SAMPLERS:
         raise ValueError(f"unknown sampler {sampler!r}; choose one of {', '.join(SAMPLERS)}")
+    _check_memory(degree, counts[-1])
     shape = ((degree + 1) ** 2, 3)
     if sampler not in NESTED_SAMPLERS:
         out = {}

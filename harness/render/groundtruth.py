@@ -451,7 +451,9 @@ def render_half(scene, spp: int, seed, n_pixels: int) -> tuple[np.ndarray, int]:
     (``multijitter``: 512 -> 528; powers of 4 are exact), hence the second
     return value.
     """
-    passes = max(1, -(-n_pixels * spp // MAX_SAMPLES_PER_PASS))
+    # at least 1 spp a pass: a pass of 0 spp would divide by zero inside the kernel (SIGFPE), so an image of
+    # more than MAX_SAMPLES_PER_PASS pixels at few spp renders passes of 1 spp, each above the limit
+    passes = max(1, min(spp, -(-n_pixels * spp // MAX_SAMPLES_PER_PASS)))
     if passes > MAX_PASSES:
         raise InputValueError(f"{spp} spp at {n_pixels} pixels needs {passes} render passes (at most {MAX_PASSES}); "
                               "use fewer spp per batch (a smaller base_spp) or a smaller image")

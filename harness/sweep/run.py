@@ -848,13 +848,11 @@ def _validate_ground_truth(config: SweepConfig) -> None:
 def _validate_inputs(config: SweepConfig) -> None:
     """Fail fast, before any rendering, on names that do not resolve."""
     from ..envmap import load_environment
+    from ..envmap.environment import require_light
     from ..scene import load_scene
 
     for name in config.envmaps:
-        env = load_environment(name, sanitize=config.sanitize)
-        if not np.any(env.bitmap > 0):
-            raise UserError(f"envmap {name} has no light (no texel above 0): every error relative to its ground "
-                            "truth is undefined; drop it from envmaps")
+        require_light(load_environment(name, sanitize=config.sanitize), name, "drop it from envmaps")
     for name in config.all_scenes:
         load_scene(name)
     for name in getattr(config, "rotation_envmaps", ()):
