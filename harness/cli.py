@@ -21,10 +21,17 @@ INTERRUPTED = "interrupted; finished results are kept"
 COMMANDS = ("project", "envmaps", "render", "sweep", "report", "compare", "bench", "gate", "representations", "scaleout")
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """An argument error is one line (what is wrong, and where the usage is), not the usage block; exit 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (usage: {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _OneLineParser(
         prog="shbench",
         description="Benchmark spherical-harmonics lighting against Mitsuba 3 path tracing.",
     )

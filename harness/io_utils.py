@@ -110,7 +110,7 @@ def read_toml(path, what: str) -> dict:
     if not path.is_file():
         raise UserError(f"{what} {path} {missing_file(path)}")
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8-sig"))  # -sig: a leading BOM is not a statement
     except tomllib.TOMLDecodeError as error:
         raise UserError(f"{path}: malformed TOML: {error}") from None
     except UnicodeDecodeError:

@@ -470,3 +470,17 @@ def test_progressive_settings_are_validated(kw, message):
 
     with pytest.raises(UserError, match=message):
         GroundTruthSettings(**kw)
+
+
+@pytest.mark.parametrize("height", [2, 4, 8, 16, 32])
+def test_default_brute_force_of_a_tiny_constant_map_is_pi(variant, height):
+    """Irradiance of a constant map is pi for every normal; the default rule resolves the cosine's kink on
+    maps of a few rows too (2 x 2 points per cell were 52 % off at 4 x 2, 3.9 % at 8 x 4)."""
+    from harness.render import bruteforce_irradiance
+    from harness.render.bruteforce import texel_quadrature
+
+    rng = np.random.default_rng(0)
+    n = rng.normal(size=(64, 3))
+    n = (n / np.linalg.norm(n, axis=1, keepdims=True)).astype(np.float32)
+    e = np.asarray(bruteforce_irradiance(texel_quadrature(constant(1.0, height=height)), n))
+    np.testing.assert_allclose(e, np.pi, rtol=1e-3)

@@ -207,7 +207,9 @@ def test_unknown_choice_lists_valid_ones(capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["project", "city", "--degree", "1", "--sampler", "bogus"])
     assert exit_info.value.code == 2
-    assert "choose from 'uniform', 'stratified', 'sobol', 'importance'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "choose from 'uniform', 'stratified', 'sobol', 'importance'" in err
+    assert err.strip().count("\n") == 0 and "shbench project --help" in err, err  # one line, not the usage block
 
 
 def test_degree_beyond_band_limit_warns(tmp_path, capsys):

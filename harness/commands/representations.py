@@ -24,6 +24,7 @@ def add_parser(sub):
 
 def run(args) -> int:
     from ..envmap import bundled_names, load_environment
+    from ..envmap.environment import require_light
     from ..io_utils import write_json_atomic
     from ..representations import get_representation, representation_names
     from ..representations.sphere_metric import sphere_errors
@@ -45,7 +46,8 @@ def run(args) -> int:
     envmaps = args.envmaps or list(bundled_names())
     doc = {}
     for env_name in envmaps:
-        rows = sphere_errors(load_environment(env_name), names, points=args.points)
+        env = require_light(load_environment(env_name), env_name, "choose a map with light")
+        rows = sphere_errors(env, names, points=args.points)
         doc[env_name] = [r.to_dict() for r in rows]
         print(f"{env_name}: relative RMS irradiance error over the sphere")
         print(f"  {'representation':<22} {'floats':>6} {'rel. RMS':>9} {'max':>8} {'min E/mean E':>12}")

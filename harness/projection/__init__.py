@@ -30,7 +30,8 @@ def validate_samples(n_samples) -> list[int]:
     counts = [n for n in np.atleast_1d(n_samples)]
     for n in counts:
         if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or n < 1 or n > MAX_SAMPLES:
-            raise InputValueError(f"samples must be integers in [1, {MAX_SAMPLES}], got {n!r}")
+            shown = n.item() if isinstance(n, np.generic) else n
+            raise InputValueError(f"samples must be integers in [1, {MAX_SAMPLES}], got {shown!r}")
     return [int(n) for n in counts]
 
 

@@ -25,7 +25,8 @@ on ``city`` (sun included): 1e-5 relative RMS on the 1024 x 512 map, 2e-3 on
 a 64 x 32 one, where Mitsuba at 1024 spp detects it (z = 5.6 on a 32^2 sphere;
 Gauss-Legendre 2 x 2: z = 0.9). The default (``subdivisions=None``) therefore
 takes the texel rule for maps of at least ``TEXEL_RULE_MIN_HEIGHT`` rows and
-2 x 2 Gauss-Legendre points below (cheap there: small maps have few cells).
+2 x 2 Gauss-Legendre points below (cheap there: small maps have few cells), more
+below 32 rows (:func:`default_subdivisions`).
 
 The kernel loops over the quadrature points inside Dr.Jit (a symbolic loop,
 so memory is the quadrature plus a few floats per pixel) and over pixels in
@@ -51,9 +52,19 @@ DEFAULT_PIXEL_CHUNK = 1 << 18
 TEXEL_RULE_MIN_HEIGHT = 256
 
 
+MIN_POINT_ROWS = 62  # theta rows of Gauss points at least: what 2 x 2 per cell gives a 64 x 32 map
+
+
 def default_subdivisions(height: int) -> int:
-    """0 (texel rule) for maps of >= TEXEL_RULE_MIN_HEIGHT rows, else 2 (Gauss-Legendre 2 x 2)."""
-    return 0 if height >= TEXEL_RULE_MIN_HEIGHT else 2
+    """0 (texel rule) for maps of >= TEXEL_RULE_MIN_HEIGHT rows, else s x s Gauss-Legendre points per cell:
+    2, or more on maps of under 32 rows, so that the H - 1 cell rows hold :data:`MIN_POINT_ROWS` point rows.
+
+    The clamped cosine's kink needs them: with 2 x 2 points, a 4 x 2 constant map's brute force was 20 %
+    off Mitsuba (the gate's validation failed at z = 47), a 16 x 8 one failed at z = 13.
+    """
+    if height >= TEXEL_RULE_MIN_HEIGHT:
+        return 0
+    return max(2, -(-MIN_POINT_ROWS // max(1, height - 1)))
 
 
 @dataclass(frozen=True, eq=False)

@@ -253,7 +253,9 @@ def load_mesh_file(path, *, normalize: bool = True) -> TriangleMesh:
     try:
         mesh = trimesh.load(str(path), force="mesh", process=False)
     except Exception as error:  # trimesh raises many kinds on bad files
-        raise UserError(f"cannot load mesh {path} with trimesh: {error}") from None
+        reason = ("its text is not UTF-8 (trimesh would need charset-normalizer to guess the encoding of what "
+                  "is most likely not a mesh)" if isinstance(error, ImportError) else error)
+        raise UserError(f"cannot load mesh {path} with trimesh: {reason}") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise UserError(f"mesh file {path} contains no triangles")
     raw = np.asarray(mesh.vertices, dtype=np.float64)

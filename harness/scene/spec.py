@@ -192,7 +192,7 @@ def load_scene(name_or_path) -> SceneSpec:
                 "nor an existing TOML file"
             )
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))  # -sig: a leading BOM is not a statement
     except tomllib.TOMLDecodeError as error:
         raise UserError(f"scene file {path}: invalid TOML: {error}") from None
     except (OSError, UnicodeDecodeError) as error:
