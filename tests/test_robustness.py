@@ -342,6 +342,7 @@ def _tiny_config(tmp_path, **sections) -> Path:
     ({"ground_truth": 'variant = "scalar_rgb"'}, "ground_truth.variant must be one of"),
     ({"quadrature": "windows = []"}, "quadrature.windows is empty"),
     ({"mc": "windows = []"}, "mc.windows is empty"),
+    ({"mc": "scene_seeds = { shpere = 1 }"}, "mc.scene_seeds names scene 'shpere', which is not among scenes"),
 ])
 def test_sweep_config_errors_leave_the_folder_as_it_was(tmp_path, capsys, sections, message):
     out = tmp_path / "out"
@@ -521,3 +522,16 @@ def test_16_bit_grey_png_and_float_tiff_keep_their_values(tmp_path):
     Image.fromarray(np.full((4, 8), 2.5, np.float32)).save(tmp_path / "f.tif")
     np.testing.assert_allclose(read_image(tmp_path / "g16.png"), read_image(tmp_path / "g8.png"), rtol=1e-6)
     np.testing.assert_array_equal(read_image(tmp_path / "f.tif"), np.full((4, 8, 3), 2.5, np.float32))
+
+
+def test_gate_coefficients_whose_stated_degree_disagrees(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "c.json"
+    assert main(["project", "city", "--degree", "2", "-o", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    doc["degree"] = 1  # 9 coefficients stated as degree 1 (4)
+    out.write_text(json.dumps(doc))
+    capsys.readouterr()
+    one_line_error(capsys, ["gate", "--coefficients", str(out), "-o", str(tmp_path / "g")],
+                   "states degree 1 but holds 9 coefficients")

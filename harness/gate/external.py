@@ -182,6 +182,11 @@ def read_coefficients_file(path, convention: str | None = None):
         if variant not in fmt.variants:
             raise UserError(f"{path}: {fmt.name} has no variant {variant!r}; one of {', '.join(fmt.variants)}")
         raw = _numbers(doc["coefficients"], path)
+        stated = doc.get("degree")
+        if stated is not None and (isinstance(stated, bool) or not isinstance(stated, int) or stated < 0
+                                   or len(raw) != (stated + 1) ** 2):
+            raise UserError(f"{path} states degree {stated!r} but holds {len(raw)} coefficients "
+                            "(degree L holds (L + 1)^2)")
         return raw, convention, variant, doc.get("envmap")
     if convention is None:
         if doc is None:  # a text format: cmgen's sh.txt or a Unity asset's sh[ i] lines name themselves

@@ -413,6 +413,9 @@ def validate(c: SweepConfig) -> None:
         if not (isinstance(pair, (list, tuple)) and len(pair) == 2 and isinstance(pair[0], str)
                 and isinstance(pair[1], int) and not isinstance(pair[1], bool) and pair[1] >= 1):
             raise UserError(f"mc.scene_seeds must map scene names to seed counts >= 1, got {pair!r}")
+        if pair[0] not in c.scenes:
+            raise UserError(f"mc.scene_seeds names scene {pair[0]!r}, which is not among scenes "
+                            f"({', '.join(c.scenes)})")
         checked.append((pair[0], int(pair[1])))
     object.__setattr__(c, "mc_scene_seeds", tuple(sorted(checked)))
     from .rotations import validate_rotations
