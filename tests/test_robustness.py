@@ -197,6 +197,7 @@ def test_degenerate_triangles_dropped_non_manifold_warned_normals_computed(tmp_p
     (["bench", "--threads", "100000", "--only", "shade/512x512/L2"], "--threads must be in 1..1024"),
     (["bench", "-o", ".", "--only", "shade/512x512/L2"], "-o . is a folder; name the JSON file"),
     (["project", "harness", "--degree", "1"], "envmap file harness is a folder, not a file"),
+    (["project", "", "--degree", "1"], "an envmap name is empty"),
     (["sweep", "harness", "-o", "/nonexistent/x"], "sweep config harness is a folder, not a file"),
 ])
 def test_parameter_errors(capsys, argv, message):

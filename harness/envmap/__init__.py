@@ -51,6 +51,9 @@ def load_environment(name_or_path, *, rotation=None, sanitize: bool | None = Non
     if sanitize is None:
         sanitize = _SANITIZE.get()
     spec = str(name_or_path)
+    if not spec.strip():
+        raise UserError(f"an envmap name is empty; give a bundled name ({', '.join(bundled_names())}), "
+                        "synthetic:NAME or a file")
     if spec.startswith("synthetic:"):
         from . import synthetic
 
