@@ -96,7 +96,7 @@ def test_many_small_negatives_are_not_compression_noise(sky):
     """Each value small, but together more than SMALL_NEGATIVE_ENERGY of the integral: refused."""
     image = sky.copy()
     image[:, ::4, 0] = -0.01  # a quarter of the red channel at -2 % of the mean
-    with pytest.raises(UserError, match="invalid texels"):
+    with pytest.raises(UserError, match="invalid texels.*the negatives hold .* of the map's .radiance. integral"):
         check_radiance(image, "striped", sanitize=False)
     assert SMALL_NEGATIVE_ENERGY < 0.25 * 0.02
 

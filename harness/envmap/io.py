@@ -199,7 +199,8 @@ def check_radiance(image: np.ndarray, where: str, *, sanitize: bool) -> np.ndarr
     total = np.einsum("j,jwc->c", rows, np.abs(clean))
     held = np.einsum("j,jwc->c", rows, np.where(small, -clean, 0.0))
     energy = float(np.max(np.divide(held, total, out=np.zeros(3), where=total > 0)))
-    if energy > SMALL_NEGATIVE_ENERGY:  # too many to be compression noise: treat them all as large
+    by_energy = energy > SMALL_NEGATIVE_ENERGY
+    if by_energy:  # too many to be compression noise: treat them all as large
         large = negative
         small = np.zeros_like(negative)
     n_nan = int(np.isnan(image).any(-1).sum())
@@ -210,11 +211,13 @@ def check_radiance(image: np.ndarray, where: str, *, sanitize: bool) -> np.ndarr
         if not sanitize:
             worst = f" down to {float(image[large].min()):.3g}" if n_large else ""
             count = int((~finite | large).any(-1).sum())
+            rule = (f"the negatives hold {energy:.2g} of the map's |radiance| integral, more than the "
+                    f"{SMALL_NEGATIVE_ENERGY:g} that compression noise may" if by_energy else
+                    f"mean radiance {scale:.3g}, and only negatives above -{SMALL_NEGATIVE_FRACTION:g} x mean "
+                    "are zeroed as compression noise")
             raise UserError(
                 f"envmap {where} has {count} invalid texels ({n_nan} NaN, {n_inf} infinite, {n_large} negative"
-                f"{worst}; mean radiance {scale:.3g}, and only negatives above -{SMALL_NEGATIVE_FRACTION:g} x mean "
-                "are zeroed as compression noise); fix the file or pass --sanitize (config: sanitize = true) "
-                "to set them to 0")
+                f"{worst}; {rule}); fix the file or pass --sanitize (config: sanitize = true) to set them to 0")
         bad = ~finite | negative
         count = int(bad.any(-1).sum())
         out[bad] = 0.0
