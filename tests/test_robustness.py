@@ -536,3 +536,12 @@ def test_gate_coefficients_whose_stated_degree_disagrees(tmp_path, capsys):
     capsys.readouterr()
     one_line_error(capsys, ["gate", "--coefficients", str(out), "-o", str(tmp_path / "g")],
                    "states degree 1 but holds 9 coefficients")
+
+
+def test_image_degrees_outside_the_degrees_warn():
+    from harness.sweep.config import SweepConfig
+
+    with pytest.warns(UserWarning, match="report.image_degrees 12 not among degrees"):
+        config = SweepConfig(name="x", envmaps=("studio",), scenes=("sphere",), degrees=(0, 1, 2),
+                             image_degrees=(1, 12))
+    assert config.image_degrees == (1,)

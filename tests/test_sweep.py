@@ -148,6 +148,30 @@ def test_report_and_compare_commands(tiny, tmp_path, capsys):
     assert len((tmp_path / "d.csv").read_text().splitlines()) == 1 + 2 * 3 * 9
 
 
+def test_compare_warns_when_the_ground_truths_differ(tiny, tmp_path, capsys):
+    import json
+    import shutil
+
+    other = tmp_path / "b"
+    shutil.copytree(tiny.output, other)
+    assert not [w for w in _compare_warnings(tiny.output, other)]  # the same settings: silent
+    doc = json.loads((other / "results.json").read_text())
+    doc["provenance"]["config"]["ground_truth"]["resolution"] *= 2
+    (other / "results.json").write_text(json.dumps(doc))
+    (message,) = _compare_warnings(tiny.output, other)
+    resolution = doc["provenance"]["config"]["ground_truth"]["resolution"]
+    assert f"resolution {resolution // 2} vs {resolution}" in message
+
+
+def _compare_warnings(a, b) -> list[str]:
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["compare", str(a), str(b)]) == 0
+    return [str(w.message) for w in caught if "ground truths" in str(w.message)]
+
+
 def test_compare_shows_a_change(tiny, tmp_path, capsys):
     """A large, certain change of one point's squared error is flagged; nothing else is."""
     import shutil

@@ -8,6 +8,8 @@ ratio threshold ``--factor``.
 
 from __future__ import annotations
 
+import warnings
+
 import math
 
 
@@ -42,6 +44,23 @@ def _fmt(value, width: int = 11) -> str:
     return f"{value:{width}.4g}"
 
 
+def _ground_truth_differences(a, b) -> str:
+    """"resolution 32 vs 64, ..." for the ``ground_truth`` settings that differ between two results
+    folders' results.json (empty where they agree, or where either has no readable results.json)."""
+    import json
+    from pathlib import Path
+
+    settings = []
+    for folder in (a, b):
+        try:
+            doc = json.loads((Path(folder) / "results.json").read_text())
+            settings.append(dict(doc["provenance"]["config"]["ground_truth"]))
+        except (OSError, ValueError, KeyError, TypeError):
+            return ""
+    keys = [k for k in settings[0] if k in settings[1] and settings[0][k] != settings[1][k] and k != "variant"]
+    return ", ".join(f"{k} {settings[0][k]} vs {settings[1][k]}" for k in keys)
+
+
 def run(args) -> int:
     from ..errors import UserError
     from ..io_utils import write_text_atomic
@@ -58,6 +77,10 @@ def run(args) -> int:
         raise UserError(f"--factor must be >= 1, got {args.factor}")
     rows_a = read_csv(f"{args.a}/results.csv")
     rows_b = read_csv(f"{args.b}/results.csv")
+    differing = _ground_truth_differences(args.a, args.b)
+    if differing:
+        warnings.warn(f"the two sweeps' ground truths were made with other settings ({differing}): a matched "
+                      "point compares SH against different renders", stacklevel=2)
     cmp = compare_rows(rows_a, rows_b, args.metric, alpha=args.alpha, factor=args.factor)
     if not cmp.changes:
         raise UserError(f"{args.a} and {args.b} share no point; were they run with overlapping configs?")

@@ -71,6 +71,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import warnings
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
@@ -342,7 +343,12 @@ def validate(c: SweepConfig) -> None:
         raise UserError(f"report.perceptual must be one of {', '.join(PERCEPTUAL)}, got {c.perceptual!r}")
     if c.images not in IMAGES:
         raise UserError(f"report.images must be one of {', '.join(IMAGES)}, got {c.images!r}")
-    object.__setattr__(c, "image_degrees", tuple(d for d in _int_list(c.image_degrees or [0], "report.image_degrees", 0, MAX_DEGREE) if d in c.degrees) if c.image_degrees else ())
+    requested = _int_list(c.image_degrees, "report.image_degrees", 0, MAX_DEGREE) if c.image_degrees else []
+    dropped = [d for d in requested if d not in c.degrees]
+    if dropped and tuple(c.image_degrees) != SweepConfig.image_degrees:  # the default follows degrees silently
+        warnings.warn(f"report.image_degrees {', '.join(map(str, dropped))} not among degrees: no images for "
+                      f"{'it' if len(dropped) == 1 else 'them'}", stacklevel=3)
+    object.__setattr__(c, "image_degrees", tuple(d for d in requested if d in c.degrees))
     g = c.ground_truth
     if not isinstance(g, GroundTruthConfig):
         raise UserError("ground_truth must be a table")
