@@ -15,6 +15,7 @@ from pathlib import Path
 
 from .errors import UserError
 
+
 def image_stem(scene: str, envmap: str) -> str:
     """``<scene>__<envmap>``, the start of a point's image file names, with path separators made ``_``.
 

@@ -8,9 +8,8 @@ ratio threshold ``--factor``.
 
 from __future__ import annotations
 
-import warnings
-
 import math
+import warnings
 
 
 def add_parser(sub):

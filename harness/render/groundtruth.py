@@ -61,6 +61,7 @@ DEFAULT_SPP = 1024
 # Vectorised variants only: the G-buffer and the SH evaluator trace whole images
 # at once, which ``scalar_rgb`` cannot.
 VARIANTS = ("auto", "llvm_ad_rgb", "cuda_ad_rgb")
+SEED_LIMIT = 2**15  # GT seeds are below this: Mitsuba's 32-bit seed holds (2 seed + half) * 2^16 + pass
 # Seed bits: GT seed (15) | half (1) | batch (6) | pass (10) -- a 32-bit Mitsuba seed.
 MAX_BATCHES = 64
 MAX_PASSES = 1024
@@ -188,8 +189,8 @@ def validate_settings(s: GroundTruthSettings) -> None:
     if s.sampler not in SAMPLERS:
         raise InputValueError(f"GT sampler must be one of {', '.join(SAMPLERS)}, got {s.sampler!r}")
     # Mitsuba seeds are 32-bit; passes use (2 seed + half) * 2^16 + pass
-    if isinstance(s.seed, bool) or not isinstance(s.seed, (int, np.integer)) or not 0 <= s.seed < 2**15:
-        raise InputValueError(f"GT seed must be an integer in [0, 32768), got {s.seed!r}")
+    if isinstance(s.seed, bool) or not isinstance(s.seed, (int, np.integer)) or not 0 <= s.seed < SEED_LIMIT:
+        raise InputValueError(f"GT seed must be an integer in [0, {SEED_LIMIT}), got {s.seed!r}")
     if isinstance(s.max_depth, bool) or not isinstance(s.max_depth, (int, np.integer)) or not (
             s.max_depth == -1 or s.max_depth >= 1):
         raise InputValueError(f"max_depth must be -1 (unlimited) or >= 1 (2 = direct light with shadows), "

@@ -374,10 +374,11 @@ def validate(c: SweepConfig) -> None:
     if g.max_spp < g.spp:
         raise UserError(f"ground_truth.max_spp ({g.max_spp}) must be >= ground_truth.spp ({g.spp})")
     object.__setattr__(g, "target_noise", float(g.target_noise))
-    if isinstance(g.seed, bool) or not isinstance(g.seed, int) or not 0 <= g.seed < 2**15:
-        raise UserError(f"ground_truth.seed must be an integer in [0, 32768) (Mitsuba's 32-bit seeds hold the "
-                        f"pass and half too), got {g.seed!r}")
-    from ..render.groundtruth import VARIANTS as GT_VARIANTS
+    from ..render.groundtruth import SEED_LIMIT as GT_SEED_LIMIT, VARIANTS as GT_VARIANTS
+
+    if isinstance(g.seed, bool) or not isinstance(g.seed, int) or not 0 <= g.seed < GT_SEED_LIMIT:
+        raise UserError(f"ground_truth.seed must be an integer in [0, {GT_SEED_LIMIT}) (Mitsuba's 32-bit seeds hold "
+                        f"the pass and half too), got {g.seed!r}")
 
     if g.variant not in GT_VARIANTS:
         raise UserError(f"ground_truth.variant must be one of {', '.join(GT_VARIANTS)} (vectorised, for whole-image "

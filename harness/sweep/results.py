@@ -240,10 +240,9 @@ def write_part(path, rows: list[dict]) -> None:
 
 def part_row_count(path) -> int | None:
     """The number of rows in a part file, or None where it cannot be read as Parquet."""
-    _, pq = _pyarrow()
     try:
-        return pq.ParquetFile(path).metadata.num_rows
-    except (OSError, ValueError):  # pyarrow's ArrowInvalid is a ValueError
+        return open_parquet(path).metadata.num_rows
+    except UserError:
         return None
 
 

@@ -745,8 +745,12 @@ def _part_file(out: Path, unit: Unit) -> Path:
     return out / PARTS_DIR / f"{unit.unit_id}.parquet"
 
 
-def _load_unit(out: Path, unit: Unit, config_hash: str):
-    """The record of a finished unit (its rows are in its part file), or None if it must be computed."""
+def _load_unit(out: Path, unit: Unit, config_hash: str, check_part: bool = False):
+    """The record of a finished unit (its rows are in its part file), or None if it must be computed.
+
+    ``check_part``: also read the part's row count (``--resume``: a part damaged since it was written is
+    computed again); the collection after the run reads parts that this run wrote or checked.
+    """
     path = _unit_file(out, unit)
     if not path.is_file():
         return None
@@ -761,7 +765,7 @@ def _load_unit(out: Path, unit: Unit, config_hash: str):
         if "rows" not in doc:
             return None  # its part was removed: recompute
         write_part(part, doc["rows"])  # a unit written before the parts existed
-    elif part_row_count(part) != doc.get("n_rows", doc.get("rows") and len(doc["rows"])):
+    elif check_part and part_row_count(part) != doc.get("n_rows", len(doc.get("rows", ()))):
         return None  # a damaged or foreign part (parts are written atomically): recompute
     doc.pop("rows", None)
     return doc
@@ -834,17 +838,6 @@ def compute_group(group: Group, units: list[Unit], config: SweepConfig):
         yield UnitResult(unit, doc, images)
 
 
-def _validate_ground_truth(config: SweepConfig) -> None:
-    """The GT settings of every depth the sweep renders, checked before anything is written
-    (``--variant`` replaces the config's variant after the config was loaded)."""
-    from ..render.groundtruth import GroundTruthSettings, validate_settings
-
-    g = config.ground_truth
-    for transport in ("unshadowed",) + tuple(config.prt_transports):
-        validate_settings(GroundTruthSettings(spp=g.spp, sampler=g.sampler, seed=g.seed,
-                                              max_depth=config.gt_max_depth(transport), variant=g.variant))
-
-
 def _validate_inputs(config: SweepConfig) -> None:
     """Fail fast, before any rendering, on names that do not resolve."""
     from ..envmap import load_environment
@@ -882,7 +875,6 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
     out = Path(output)
     if out.exists() and not out.is_dir():
         raise UserError(f"-o {out} is a file, not a folder; name a results folder")
-    _validate_ground_truth(config)
     variant = backend.use_variant(config.ground_truth.variant)
     executor = executor or LocalExecutor()
     _validate_inputs(config)
@@ -903,7 +895,7 @@ def run_sweep(config: SweepConfig, output, *, resume: bool = False, progress: bo
     write_json_atomic(manifest_path, {"config_hash": config_hash, "config": config.to_dict()})
     images_dir = out / IMAGES_DIR
 
-    done = {u.unit_id for u in units if _load_unit(out, u, config_hash)} if resume else set()
+    done = {u.unit_id for u in units if _load_unit(out, u, config_hash, check_part=True)} if resume else set()
     pending = [u for u in units if u.unit_id not in done]
     resumed = len(units) - len(pending)
     bar = _progress(len(units), resumed, progress)
