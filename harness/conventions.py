@@ -7,7 +7,7 @@ envmap emitter's frame (+Y up); ``to_world`` rotates local to world
 (``d_world = to_world @ d_local``), as Mitsuba's ``to_world`` does.
 
 Envmap mapping (Mitsuba 3.9, verified against ``emitter.eval`` in the tests)
---------------------------------------------------------------------------
+----------------------------------------------------------------------------
 ``u = atan2(x, -z) / (2 pi) mod 1``, ``v = acos(y) / pi``;
 ``d = (sin(phi) sin(theta), cos(theta), -cos(phi) sin(theta))`` with
 ``phi = 2 pi u``, ``theta = pi v``. u = 0 is -Z, u = 0.25 is +X.

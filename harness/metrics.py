@@ -82,7 +82,7 @@ class ErrorStatistics:
     gt_noise_rel_rmse : float
         sqrt(noise_variance) / rms(y): the noise floor.
     debiased_z : float
-        mse_debiased / mse_debiased_stderr: |z| < 3 means no error is
+        mse_debiased / mse_debiased_stderr: ``|z| < 3`` means no error is
         detectable above the reference's noise.
     rel_rmse_upper : float
         One-sided 95 % upper bound of the error (:func:`error_upper_bound`).
@@ -494,7 +494,7 @@ class ErrorMaps:
     signed : ndarray (H, W, 3) float32
         estimate - reference.
     absolute : ndarray (H, W) float32
-        |luminance(estimate) - luminance(reference)|.
+        ``|luminance(estimate) - luminance(reference)|``.
     relative : ndarray (H, W) float32
         absolute / (luminance(reference) + 1e-2 mean luminance).
     debiased_squared : ndarray (H, W) float32

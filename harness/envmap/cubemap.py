@@ -2,7 +2,7 @@
 
 Faces follow the OpenGL convention in the world frame (+Y up): order
 +X, -X, +Y, -Y, +Z, -Z; each face image is stored top row first, and for a
-direction with major axis ``ma`` the face coordinates are (sc, tc) / |ma| with
+direction with major axis ``ma`` the face coordinates are ``(sc, tc) / |ma|`` with::
 
     +X: (-z, -y)   -X: (+z, -y)   +Y: (+x, +z)
     -Y: (+x, -z)   +Z: (+x, -y)   -Z: (-x, -y)

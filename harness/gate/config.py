@@ -105,7 +105,7 @@ class ValidationCase:
 
 @dataclass(frozen=True)
 class Validation:
-    """Brute force (no SH) against Mitsuba on convex shapes: |z| within the Sidak k."""
+    """Brute force (no SH) against Mitsuba on convex shapes: ``|z|`` within the Sidak k."""
 
     cases: tuple[ValidationCase, ...] = ()
 

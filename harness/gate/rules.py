@@ -69,7 +69,7 @@ class Check:
     rule : one of :data:`RULES`
     subject : what was judged ("sphere/city L2")
     measured : the number compared with the limit (None when there is none)
-    limit : the limit as people read it ("<= 0.029", "|z| <= 3.9")
+    limit : the limit as people read it (``"<= 0.029"``, ``"|z| <= 3.9"``)
     status : {"pass", "fail", "unresolved"}
     detail : supporting numbers (z, noise floor, standard errors) or the fix
     display : how ``measured`` is shown when not as a plain number (an

@@ -292,7 +292,7 @@ class ColumnWeights:
     tables: tuple
 
     def full(self) -> np.ndarray:
-        """G (H, (L+1)^2) with m < 0 columns repeating |m| (for tests and inspection)."""
+        """G (H, (L+1)^2) with m < 0 columns repeating ``|m|`` (for tests and inspection)."""
         H, L = self.height, self.degree
         G = np.zeros((H, n_coefficients(L)))
         t_cos, t_sin = _moments(H, L, np.arange(H))
@@ -367,10 +367,10 @@ def _column_weights_by_m(height: int, degree: int) -> ColumnWeights:
 
 
 def column_weights(height: int, degree: int) -> np.ndarray:
-    """G (H, (L+1)^2): int hat_j(theta) q_l^|m|(cos theta) sin^|m| theta sin theta dtheta.
+    """G (H, (L+1)^2): ``int hat_j(theta) q_l^|m|(cos theta) sin^|m| theta sin theta dtheta``.
 
     ``q`` is the normalised associated Legendre part of Y_lm (sqrt 2 included
-    for m != 0); entries for m < 0 repeat those for |m|. Formed from the
+    for m != 0); entries for m < 0 repeat those for ``|m|``. Formed from the
     cached :class:`ColumnWeights` (for tests and inspection; the projection
     never forms it).
     """

@@ -1,7 +1,7 @@
 """Real SH basis of any degree: numpy (float64 reference) and Dr.Jit (fused).
 
 Convention (``harness.conventions``): real, orthonormal, no Condon-Shortley
-phase, polar axis +Z, flat index ``l (l + 1) + m``:
+phase, polar axis +Z, flat index ``l (l + 1) + m``::
 
     Y_lm = sqrt(2) N_lm P_l^m(z) cos(m phi)    m > 0
     Y_l0 = N_l0 P_l(z)

@@ -2,7 +2,8 @@
 
 E(n) = sum_l Ahat_l sum_m L_lm Y_lm(n), with Ahat_l = 2 pi int_0^1 max(0, t) P_l(t) dt
 (Ramamoorthi & Hanrahan 2001, eq. 8-9): Ahat_0 = pi, Ahat_1 = 2 pi / 3,
-odd l > 1 vanish, even l >= 2:
+odd l > 1 vanish, even l >= 2::
+
     Ahat_l = 2 pi (-1)^(l/2 - 1) / ((l + 2)(l - 1)) * l! / (2^l ((l/2)!)^2).
 """
 

@@ -3,14 +3,14 @@
 The lighting is Mitsuba's radiance function of an equirectangular bitmap
 (bilinear in (u, v), periodic in u, rows pole-inclusive; DESIGN.md section 3).
 For any coefficient set a (degree L, real orthonormal basis) and the exact
-projection c of the same function,
+projection c of the same function::
 
     || L - sum_{i < K} a_i Y_i ||^2 = ||L||^2 - 2 sum_i a_i c_i + sum_i a_i^2
 
 (L2 over the sphere, per channel), because Y_i are orthonormal and c_i = <L, Y_i>.
-With a = c this is Parseval's ||L||^2 - sum |c|^2 (the truncation error);
-windowed coefficients a = w_l c give ||L||^2 - sum (2 w_l - w_l^2) |c|^2; MC
-estimates add their distance |a - c|^2 to the truncation error. ``||L||^2`` is
+With a = c this is Parseval's ``||L||^2 - sum |c|^2`` (the truncation error);
+windowed coefficients a = w_l c give ``||L||^2 - sum (2 w_l - w_l^2) |c|^2``; MC
+estimates add their distance ``|a - c|^2`` to the truncation error. ``||L||^2`` is
 computed exactly for the bilinear function (:func:`squared_norm`), so the error
 needs no quadrature of the reconstruction at all.
 """
