@@ -137,12 +137,10 @@ def wide_llvm_vectors(lanes: int = LLVM_WIDE_LANES):
     hundred instructions between its stores (the SH shading) sends
     half-lines to memory. At 16 lanes (two registers an operation: the
     "multiple of the hardware register size" that ``jit_llvm_set_target``
-    documents) every store is a whole line. Measured on this project's AMD
-    EPYC machine (AVX2), 1920 x 1080 normals, two threads, 16 against 8
-    lanes: shading L2 2.8-3.6 against 4.8-5.1 ms, L4 6.6-7.7 against
-    12.3-13.2 ms, L8 13.7-14.2 against 15.5-17.3 ms, the same bits (each
-    lane computes alone). Not for every kernel: the exact reference's took
-    1.0-1.7 s against 0.74-1.0 s, and Mitsuba's ray casts give other bits.
+    documents) every store is a whole line: the SH shading runs faster, with
+    the same bits (each lane computes alone; figures on the performance page).
+    Not for every kernel: the exact reference's was slower at 16 lanes, and
+    Mitsuba's ray casts give other bits.
     A CPU whose registers already hold ``lanes`` floats (AVX-512), the CUDA
     back-end and a Dr.Jit build without these functions are left as they are.
     """
@@ -217,11 +215,10 @@ def pin_blas_to_one_thread() -> None:
     """BLAS on one thread in this process, whatever the thread variables say (called when ``harness`` is imported).
 
     A multi-threaded BLAS product is not the same bits as a one-threaded one on
-    every CPU: on this project's AMD EPYC machine (OpenBLAS 0.3.31, Haswell
-    kernels), 20 of 112 float64 product shapes from 100 x 18 x 9 to 2000 x
-    130 x 65 gave other bits on two threads than on one (the quadrature's
-    Legendre-Fourier table at L = 64 among them), while a 2-core Xeon gave
-    the same. The harness promises the same bytes on any thread setting, so
+    every CPU (OpenBLAS 0.3.31 with Haswell kernels gave other bits on two
+    threads than on one for 20 of 112 float64 product shapes, the
+    quadrature's Legendre-Fourier table at L = 64 among them; performance
+    page). The harness promises the same bytes on any thread setting, so
     BLAS never splits a product; the parallelism is Dr.Jit's thread pool and
     the quadrature's row chunks and column classes and the J product (:func:`run_parallel`, a
     split that depends on the work's shape alone). The libraries loaded now

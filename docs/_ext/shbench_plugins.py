@@ -56,6 +56,8 @@ def material_rows():
     try:
         mod = importlib.import_module("harness.materials")
     except ModuleNotFoundError:
+        mod = None
+    if mod is None or getattr(mod, "__file__", None) is None:  # absent, or a folder without __init__.py yet
         return ["*The material plugin kind is not in this checkout yet.*", ""]
     names = None
     for attr in ("material_names", "names"):

@@ -460,9 +460,8 @@ def time_paired(impl: dict, *, repeats: int, budget_s: float, min_rounds: int = 
     are not (:meth:`CaseResult.ratios` takes the median of the rounds' ratios).
     Within a round each timed call comes right after an untimed call of the
     same implementation, so that it finds its own inputs in cache, as in
-    :func:`time_callable`'s back-to-back repeats (measured on the AMD EPYC
-    machine: 512^2 shading at degree 2 took 1.6-1.9x as long right after a
-    numpy or sphericart call as repeated).
+    :func:`time_callable`'s back-to-back repeats (a call right after another
+    implementation's finds a cold cache and runs slower).
     Each is warmed up once first (its ``first_call_s``); the number of rounds
     is ``repeats``, raised to ``min_rounds`` as far as the rounds fit in
     ``min_rounds_s`` (9 rounds of a few milliseconds measure the machine's

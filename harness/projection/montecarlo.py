@@ -29,68 +29,20 @@ then adds the per-segment sums in float64 in a fixed order. No atomics, no
 per-sample Python work, and the result is bitwise reproducible whatever the
 thread schedule.
 
-Where the time goes (measured at L = 8, 1e6 samples, kernel times from
-Dr.Jit's history on the loaded 2-core machine): the radiance lookup is most
-of it (without it the kernel took 134 ms of 475), not the 243 sums (4 or 16
-samples per float64 update: the same time). Each texel corner is therefore
-one packet gather of RGBA (four floats) rather than three scalar gathers,
-and the rotation is read once outside the loop: 475 -> 367 ms. A variant
-that kept at most 27 sums per pass in registers and re-read every sample
-once per pass was slower (its re-reads are gathers: 598 ms for the sums alone).
+Why it is built this way: the radiance lookup and the 243 loop-carried sums
+(which spill to the stack) take most of the kernel's time. So each texel
+corner is one packet gather of RGBA rather than three scalar gathers, a
+sample's inputs are one packet gather ((u1, u2) as an Array2f64, or (x, y, z,
+1/p) as an Array4f; the same values and sums), the rotation is read once
+outside the loop, and the segment sums are float32 (a float64 sum is two
+registers and twice the spill traffic), added in float64 in a fixed order.
+Four samples are summed per iteration rather than one: one sample per
+iteration puts 256 float32 additions in a segment instead of 64, and a
+constant map's L00 error at 2.8e-6 instead of 2.4e-7. One output buffer
+written by scatters would make Dr.Jit compile 243 kernels. The variants that
+were measured and dropped, with their timings, are on the documentation's
+performance page.
 
-Measured again on one thread (1e6 samples, kernel history, load ~3.7): 128 ms
-in all; 63 ms without the lookup; 41 ms without the basis and sums; 65 ms
-with the basis evaluated but only 27 sums kept, i.e. the 243 loop-carried
-sums, spilled to the stack (the loop body is ~11000 instructions, ~4900 of
-them stack moves), cost about half; 81 ms with float32 segment sums instead
-of float64 ones (each float64 sum is two registers, a conversion and twice
-the spill traffic). Hence float32 segment sums. Reordering the body
-coefficient-major (each sum touched once per iteration), Dr.Jit local
-memory for the sums, and 8 or 16 samples per iteration were all slower.
-Dr.Jit emits a loop body depth-first from the outputs it is asked to
-evaluate, so the order in which Python traces the operations does not change
-the kernel (same IR); evaluating the sums in the recurrence's m-major order
-does (stack references in the whole kernel 3419 -> 3138, compiled with
-llc 14 for skylake-avx512), but without a measurable change in time. Also
-measured without a gain over the noise, and not kept: the uniform numbers
-drawn in the loop from per-segment PCG32 streams (no numpy draw, no Float64
-reads, no atan2; with the m-major order, loop body 5379 instead of 6051
-instructions), the texels on
-transparent huge pages (10^6 isolated RGBA gathers 31.6 -> 16.6 ms, this
-kernel 1-3 %), and LLVM vectors of 8 lanes instead of 16 (slower).
-Scalar gathers are slow on this machine: Dr.Jit's scalar gather of 250k
-lanes took 6.8 ns a lane even from a 16 KiB table (19 ns for a sample's two
-float64 reads at 2k and 2k + 1), a packet gather (Array2f64, Array4f) 0.7-2 ns
-from cache, 7.4 ns from the 8 MiB map. So a sample is one packet gather: (u1,
-u2) as an Array2f64, or (x, y, z, 1/p) as an Array4f (same values, same sums:
-digests of the four samplers unchanged); measured, uniform at L = 8 against
-two scalar reads, in-process A/B over 15 rounds: kernel time (Dr.Jit's
-history) ratio 0.958 at 1e5 and at 1e6 samples, wall 0.986 and 0.970; L = 16
-with the sweep's nested N: 0.99-1.00 (a first 9-round wall A/B said 0.91:
-noise).
-On the AMD EPYC machine (2 vCPUs, 1e6 samples, kernel history): 33.8 ms
-as it is, 22.4 ms with the same lookup arithmetic on a 64-texel map, 18.6
-ms without the lookup, 15.9 ms at degree 2; gathering the next iteration's
-texels one iteration ahead (loop-carried, the same bits) gave no gain
-(25.2 against 26.5 ms, then 27.1 against 25.8), so the reads' cost is not
-latency that the loop could hide.
-Measured on the AMD EPYC machine and not kept: one sample per iteration
-instead of four (paired in one process, kernel wall time: degree 2 0.94, 4
-0.98, 8 0.88-0.96 in three runs at 1e5 and 1e6, 10 1.04, 12 1.16, 16 1.27),
-because its 256 float32 additions a segment instead of 64 put the error of
-a constant map's L00 at 2.8e-6 instead of 2.4e-7; one output buffer written
-by scatters instead of 243 rows (Dr.Jit made 243 kernels of the scatters:
-60x slower); the sincos in float32 (0.97, and 6e-6 from numpy's sums).
-Where the time goes at degree 8, 1e6 samples (in-process variants, one
-sample per iteration, kernel wall time 26.2 ms): 14.2 ms with a constant
-radiance instead of the lookup, 23.0 ms with the same lookup on an 8 x 8
-map, 14.8 ms with the basis evaluated but only 3 sums kept, 7.9 ms with
-neither the lookup nor the 243 sums, 10.9 ms at degree 0. So the 243
-loop-carried sums (a load, an FMA and a store on the stack each) are about
-11 ms, the lookup 7 ms (3 ms of it the 8 MiB map's cache misses), the basis
-4 ms. The same 8 MiB texel buffer copied to fresh allocations ran 1.01-1.27x
-as long (paired), with or without huge pages (MADV_COLLAPSE): where the
-allocation lands matters on this VM, as for the shading.
 The kernel is split into work units of :data:`BLOCK_LANES` lanes
 (:func:`_llvm_blocks`) and the uniform draw over threads
 (:func:`_fill_uniform`).

@@ -61,9 +61,7 @@ map at degree 8: 3-5 ms against 26 ms for a full-map FFT):
   (:meth:`~harness.sh.rotation.SHRotation.apply`), batched over the bands'
   parts of equal padded size, and its z angles are multiples of 90 deg, so
   the z rotations are signed permutations folded into the parts' indices
-  (measured on the AMD EPYC machine, in process, 300 paired rounds: the
-  rotation 0.82-0.87x the time of two z passes at L32/128/256; the 1024 x 512
-  L128 projection 0.965x).
+  (cheaper than two z passes; measured on the performance page).
 
 Everything stays float64: the result is the exact integral to float64
 rounding (tests compare against an independent Gauss product rule at 1e-12).
@@ -88,22 +86,13 @@ from ..sh.rotation import SHRotation
 ENVMAP_TO_POLAR = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 # Values (texels x channels) per chunk of the row transform: 512 Ki float64 (4 MB). With BLAS on one
-# thread (harness.backend.pin_blas_to_one_thread) no product pays a thread hand-off any more (under the
-# former multi-threaded BLAS, 4096 x 2048 at degree 32 took 4.4 s in 64 Ki chunks, 0.36 s in 1 Mi), and
-# smaller chunks stay in cache: measured on the AMD EPYC machine, whole projections, 15 paired rounds in
-# one process, 512 Ki against 1 Mi: 1024 x 512 L8 3.74 / 3.96 ms, L128 12.14 / 11.94 ms, 4096 x 2048
-# L32 50.6 / 54.0 ms, L256 103 / 107 ms, the same bits (256 Ki: faster at 1024 x 512, slower at 4096).
+# thread (harness.backend.pin_blas_to_one_thread) no product pays a thread hand-off, and smaller chunks
+# stay in cache (the measurements that chose the size are on the documentation's performance page).
 # The split depends on the map's shape alone; a row's bits may depend on it (ducc0 transforms rows in
 # SIMD groups: 12 rows of 4096 batched, split 5 + 7 and one by one differ by up to 3.5e-14).
 CHUNK_ELEMENTS = 1 << 19
-# The row transform switches from the direct DFT product to ducc0's real FFT
-# from this degree on, whatever the width: measured on this 2-core Xeon, quiet,
-# medians of 15 interleaved rounds of the row stage, time DFT / FFT:
-# W = 1024: 0.95 at L16, 1.21 at L32, 1.49 at L48, 1.73 at L64, 1.99 at L96;
-# W = 2048: 0.90 at L16, 0.97 at L24, 1.13 at L32, 1.51 at L48;
-# W = 4096: 0.69 at L8, 0.81 at L16, 1.02 at L24 (1.46 at L32 in the bench).
-# (The former rule, the DFT table outgrowing 2 MiB, kept the DFT to L127 at
-# W = 1024, up to 2x slower.)
+# The row transform switches from the direct DFT product to ducc0's real FFT from this degree on,
+# whatever the width: where the FFT overtakes the DFT at every width measured (performance page).
 FFT_MIN_DEGREE = 32
 # From this degree on the four classes of the column stage run on worker threads (at L = 128 each is
 # ~0.9 ms on 1024 x 512, ~10 ms on 4096 x 2048; a thread pool costs ~0.1 ms)
@@ -482,8 +471,7 @@ def _row_stage(bitmap: np.ndarray, degree: int, method: str = "auto"):
     (:func:`_row_spectrum`).
 
     The FFT reads the rows pixel-major, (R, W, C), along axis 1: a plain float32 -> float64 copy rather
-    than a channel-major transpose, the same bits (measured on the AMD EPYC machine, 128 rows of 1024 at
-    L128, paired: 0.93x the time of the transposing copy). The DFT product needs channel-major rows.
+    than a channel-major transpose (faster, the same bits). The DFT product needs channel-major rows.
     """
     height, width, channels = bitmap.shape
     n = degree + 1
@@ -572,10 +560,8 @@ def _folded_row_spectrum(bitmap: np.ndarray, degree: int) -> tuple[np.ndarray, n
     The :func:`_row_spectrum` rows folded about the equator (an odd H's middle row is its own
     mirror: 2 s and 0). Each task transforms northern rows ``a:b`` and their mirrors as one
     chunk (north, then the mirrors from the south up) and folds them itself, so the whole
-    spectrum is never formed and no serial fold waits for the last task. Measured on the AMD
-    EPYC machine, whole projections in process, paired rounds, against a fold after the row
-    stage: 1024 x 512 L128 0.96-0.99x the time, 4096 x 2048 L128 0.97x and L256 0.89x; 1.02x
-    at 1024 x 512 L8 (small spectra, where the serial fold cost little). Rows may round otherwise
+    spectrum is never formed and no serial fold waits for the last task (faster than a fold after the
+    row stage from large spectra on; measured on the performance page). Rows may round otherwise
     than in :func:`_row_spectrum` (ducc0 and BLAS group a chunk's rows by position): by up to
     1e-16 relative.
     """

@@ -85,35 +85,22 @@ on 1/16 of the normals, in smaller packets).
 
 Speed. The distinct normals run in :func:`locality_order`: the lanes of one
 SIMD packet walk the same theta segments (one trip count) and read
-neighbouring knots. (Pre-blended per-node line tables, one lookup per arc
-end instead of two, computed the same rule but were not faster and cost 50 MB
-per node: dropped. Blending the two rows' table entries before the partial
-piece, a knot-major table layout, and cheaper acos / sincos were tried too:
-none was faster, and neither was a table small enough for L1 -- on that 2-core
-Xeon the kernel was bound by its instruction stream. On the AMD EPYC machine
-that replaced it, the table reads matter: 16384 normals at 2 points took 1.07 s,
-0.62 s with every read folded into the table's first 512 texels, 0.37 s with no
-table read; the table is therefore 64-byte aligned, a texel's packet two cache
-lines (0.74-0.87 s); a knot-major layout, unaligned, was slower there too:
-1.20-1.24 s against 1.07-1.11 s.) Cost: normals x ~0.64 (H + 1)
+neighbouring knots. The table reads bound the kernel, so the table is 64-byte
+aligned (a texel's packet two cache lines, not three); other layouts and
+pre-blended tables were tried and were not faster (performance page).
+Cost: normals x ~0.64 (H + 1)
 segments x nodes x 2 rows x 2 arc ends x one 16-float64 packet load (9
 anchored prefixes, the bitmap's two float32 samples widened exactly, a pad),
 plus 2 x 9 row totals per segment; the table is 128 bytes per texel (64 MB
 for a 1024 x 512 map, memoised for the last two maps). Normals go through in
 chunks of :data:`NORMAL_CHUNK`, each normal's theta segments split over up to
-:data:`MAX_PARTS` lanes (:data:`LANES` a launch at least): on the Xeon, Dr.Jit's
-LLVM back-end ran a launch of 16384 lanes on one thread, so the bench's 16384
-normals used one core (the brute force's launch still does). A part walks its
-segments down theta, so row j + 1 of one segment is row j of the next, at
-nearly the same knots: on the AMD EPYC machine, 16 parts a normal (2^18 lanes,
-both threads busy: CPU / wall 1.92) against 64 (2^20 lanes), minimum of 5 calls
-per process, eight alternating process pairs: time ratio 0.81-1.03, median
-0.90. Measured in one process,
-paired, at the bench's 16384 random normals on ``city`` 1024 x 512 (load
-2.9-3.9 on 2 cores, so about one core each): the texel brute force 72.0 s,
-this rule 2.8 s unchecked (25.7x), 3.0-4.3 s with its check (median 3.6 s,
-19.8x); before (uniform cells, 4096-normal check) the check doubled the nodes
-to 4 on ``city`` and took 4.6x the brute force's speed.
+:data:`MAX_PARTS` lanes (:data:`LANES` a launch at least), so that a launch is
+large enough for Dr.Jit's LLVM back-end to spread it over every thread (a
+launch of 16384 lanes ran on one thread). A part walks its segments down
+theta, so row j + 1 of one segment is row j of the next, at nearly the same
+knots. Against the texel brute force it is about 20x faster with its check
+(bench case ``reference/128x128/exact-vs-bruteforce``; figures on the
+performance page).
 """
 
 from __future__ import annotations
@@ -540,8 +527,7 @@ def _device_tables(m, env):
         # the bitmap's own float32 samples, widened exactly to float64
         b = np.asarray(env.bitmap, dtype=np.float32).astype(np.float64)
         # 64-byte aligned, so that a texel's 128-byte packet is two cache lines, not three (numpy's own
-        # allocation starts 16 bytes past a page: measured on the AMD EPYC machine, 16384 normals at
-        # 2 points, 0.74-0.87 s aligned against 1.16-1.38 s, three alternating process pairs)
+        # allocation starts 16 bytes past a page; the aligned table is faster, performance page)
         packed = backend.aligned_empty(table.shape[:2] + (_PACKET,), np.float64)
         packed[..., _STRIDE + _SAMPLES:] = 0.0
         packed[..., :_STRIDE] = table[..., 6:]

@@ -214,9 +214,8 @@ def _j_compact(degree: int) -> list[tuple]:
     return _J_BLOCKS[: degree + 1]
 
 
-# From this degree on the J product's parts are shared among the worker threads. Measured on the AMD EPYC
-# machine, 1024 x 512 projections in process, 150 paired rounds, time with one thread / shared: L64 0.95,
-# L80 0.96, L96 0.98, L112 1.01, L128 1.03.
+# From this degree on the J product's parts are shared among the worker threads: below it one thread
+# is faster (the thread hand-off costs more than the split saves; measured on the performance page).
 J_PARALLEL_MIN_DEGREE = 112
 J_BATCH_STEP = 8  # parts are padded to a multiple of this size, so that all of a size run as one batched product
 
