@@ -45,6 +45,11 @@ class GBuffer:
     view_directions : ndarray (H, W, 3) float32
         Unit direction of each pixel-centre camera ray, world frame (for
         environment backgrounds).
+    sample_directions : ndarray (M, S, 3) float32 or None
+        Unit direction of each sub-sample's camera ray, world frame (towards
+        the surface; glossy shading's ``wo`` is its negative). None in a
+        G-buffer built without it: :meth:`outgoing_dr` then uses the pixel's
+        ``view_directions`` for every sub-sample.
     """
 
     width: int
@@ -57,6 +62,7 @@ class GBuffer:
     positions: np.ndarray
     albedo: np.ndarray
     view_directions: np.ndarray
+    sample_directions: np.ndarray | None = None
     _device: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -88,6 +94,21 @@ class GBuffer:
             m = backend.array_types()
             self._device["albedo"] = m.Array3f(backend.aligned(self.albedo.reshape(-1, 3).T))
         return self._device["albedo"]
+
+    def outgoing_directions(self) -> np.ndarray:
+        """Unit directions wo (M, S, 3) float32 from each hit point towards the camera, world frame."""
+        if self.sample_directions is not None:
+            return -self.sample_directions
+        view = self.view_directions.reshape(-1, 3)[self.pixel_index]
+        return np.ascontiguousarray(np.broadcast_to(-view[:, None, :], self.normals.shape), dtype=np.float32)
+
+    def outgoing_dr(self):
+        """:meth:`outgoing_directions` as a Dr.Jit ``Array3f`` of width M S (kept on the device)."""
+        if "outgoing" not in self._device:
+            m = backend.array_types()
+            flat = self.outgoing_directions().reshape(-1, 3)
+            self._device["outgoing"] = m.Array3f(backend.aligned(flat.T))
+        return self._device["outgoing"]
 
 
 def film_positions(width: int, height: int, subpixel: int = 1) -> np.ndarray:
@@ -147,4 +168,4 @@ def build_gbuffer(assets, *, subpixel: int = 1, scene=None) -> GBuffer:
         return np.ascontiguousarray(a.reshape(height * width, n_samples, 3)[index])
 
     return GBuffer(width, height, s, mask, hit_fraction, index, flat(normals), flat(positions),
-                   flat(albedo), view.astype(np.float32))
+                   flat(albedo), view.astype(np.float32), flat(directions))
