@@ -40,9 +40,10 @@ l = reflect(-v, h) is above the horizon for all phi when theta_h <
 (pi/2 - theta_v)/2, for none when theta_h > (pi/2 + theta_v)/2, and in
 between for cos phi > -mu cos(2 theta_h) / (sin theta_v sin(2 theta_h)): the
 inner range phi_max is that bound, so no integrand is cut by the horizon,
-and the outer integral is split at the two theta_h, with a cosine map on the
-second panel for the square-root ends there. Gauss-Legendre in both
-variables (tanh-sinh: :func:`tanh_sinh`). With the defaults
+and the outer integral is split at the two theta_h. Both variables use
+tanh-sinh quadrature (:func:`tanh_sinh`), which absorbs the square-root
+ends of the second panel and the width-alpha shadowing features next to the
+horizon. With the defaults
 (:data:`XI_POINTS`, :data:`PHI_POINTS`) the albedo differs from a run with
 four times the points in each variable by at most 5e-8 over mu in
 [0.005, 1], alpha in [0.001, 1] (128 and 256 points agree to 4e-13); it
@@ -73,8 +74,9 @@ def tanh_sinh(n: int) -> tuple[np.ndarray, np.ndarray]:
     x = logistic(pi sinh(t)) at n equally spaced t in [-3.2, 3.2]: the nodes
     crowd doubly exponentially at both ends, which resolves the integrand's
     square-root ends and its features of width alpha next to the horizon,
-    where Gauss-Legendre converges only algebraically (measured: 64 points,
-    alpha 0.05, error 1e-4 with Gauss-Legendre, 4e-8 with tanh-sinh).
+    where Gauss-Legendre converges only algebraically (measured: 64 points a
+    variable, alpha 0.05, grazing mu: error 7e-5 with Gauss-Legendre, 2e-8
+    with tanh-sinh).
     """
     t = np.linspace(-TANH_SINH_REACH, TANH_SINH_REACH, n)
     z = 0.5 * math.pi * np.sinh(t)
