@@ -1,5 +1,7 @@
 """The report page in headless Chromium: loads offline with no console error and no external request;
-HDR tiles draw, flip SH/GT on click and follow the exposure slider; figures are >= 128 px."""
+the first screen holds the findings and the two mission figures; every linked image of the sweep's
+``images/`` loads (lazily, once its section opens); HDR tiles draw, flip SH/GT on click and follow the
+exposure slider; figures are >= 128 px."""
 
 from __future__ import annotations
 
@@ -49,11 +51,27 @@ def test_page_loads_without_errors_or_requests_and_tiles_work(report):
         page.open(report)
         page.wait_for(DRAWN)
         assert page.evaluate("document.querySelectorAll('canvas.hdr').length") == 2  # 2 scenes x 1 map x degree 3
-        # every figure image decoded, and at least 128 px on its short side (the colour-bar legend excepted)
+        # the first screen (1400 x 1000): the findings paragraph and the two mission figures, before any section
+        first = page.evaluate("[document.querySelector('.findings').getBoundingClientRect().top, "
+                              "...[...document.querySelectorAll('.mission img')].map(i => i.getBoundingClientRect().bottom), "
+                              "document.querySelector('details.section').getBoundingClientRect().top]")
+        findings_top, *bottoms, section_top = first
+        assert len(bottoms) == 2 and findings_top < max(bottoms) <= 1000 and section_top > max(bottoms), first
+        # the sections start closed but one, so their linked images wait; opened, every image loads
+        assert page.evaluate("[...document.querySelectorAll('details.section')].filter(d => !d.open).length") >= 3
+        page.evaluate("document.querySelectorAll('details').forEach(d => { d.open = true; });"
+                      "document.querySelectorAll('img').forEach(i => { i.loading = 'eager'; })")
+        page.wait_for("[...document.images].every(i => i.complete)")
+        # every figure image decoded, and at least 128 px on its short side (the colour-bar legend excepted):
+        # the page's own figures as drawn, the sweep's tiles as shown (16 px renders enlarged like a mosaic's)
         sizes = page.evaluate("[...document.images].filter(i => !/colour bar/.test(i.alt))"
-                              ".map(i => [i.complete && i.naturalWidth > 0, Math.min(i.naturalWidth, i.naturalHeight), i.alt])")
-        assert sizes and all(ok for ok, _, _ in sizes)
+                              ".map(i => [i.complete && i.naturalWidth > 0, i.classList.contains('tile') ? "
+                              "Math.min(i.width, i.height) : Math.min(i.naturalWidth, i.naturalHeight), i.alt])")
+        assert sizes and all(ok for ok, _, _ in sizes), [s for s in sizes if not s[0]]
         assert all(short >= 128 for _, short, _ in sizes), [s for s in sizes if s[1] < 128]
+        linked = page.evaluate("[...document.images].map(i => i.src).filter(u => !u.startsWith('data:'))")
+        images_url = (report.parent / "images").resolve().as_uri() + "/"
+        assert linked and all(u.startswith(images_url) for u in linked), linked[:5]
         # click flips SH -> GT -> SH: other pixels, other label
         sh = page.evaluate(PIXEL_SUM)
         label = page.evaluate("document.querySelector('.tilelabel').textContent")

@@ -56,12 +56,20 @@ def test_error_falls_with_degree_on_real_maps(tiny):
 
 
 def test_html_is_self_contained_and_has_every_figure(tiny):
+    from urllib.parse import unquote
+
     page = (tiny.output / "report.html").read_text()
-    assert not re.search(r"(src|href)=[\"'](?!data:)", page), "every src/href must be an inline data URI"
+    # the report's figures inline; the sweep's images linked from images/ beside the page (never embedded
+    # twice); section links within the page
+    links = re.findall(r"(?:src|href)=[\"']([^\"']+)", page)
+    outside = [u for u in links if not u.startswith(("data:", "images/", "#"))]
+    assert not outside, outside
+    assert all((tiny.output / unquote(u)).is_file() for u in links if u.startswith("images/"))
     assert "http://" not in page and "https://" not in page
     images = re.findall(r'<img src="data:image/(png|webp);base64,([^"]+)" alt="([^"]*)"', page)
-    assert len(images) >= 8
-    for kind, data, alt in images:  # plots are PNG, image grids WebP (issue 17: the page's weight)
+    assert len(images) >= 6  # the opening figures, each scene's curves, the MC coefficients, the legend
+    assert len(re.findall(r'<img class="tile" loading="lazy" src="images/', page)) >= 8  # the image grids' tiles
+    for kind, data, alt in images:  # plots are PNG
         blob = base64.b64decode(data)
         assert blob[:8] == b"\x89PNG\r\n\x1a\n" if kind == "png" else blob[:4] + blob[8:12] == b"RIFFWEBP", alt
     for name in ("error vs SH degree", "error vs sample count", "coefficients against the exact quadrature",

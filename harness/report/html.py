@@ -1,4 +1,10 @@
-"""``report.html``: one self-contained page (every image inline, no external URL)."""
+"""``report.html``: the page of a results folder, opening with its answer.
+
+First screen: the findings (:mod:`harness.report.findings`, sentences computed from the rows) and
+the two mission figures (error vs degree per scene, error vs N per sampler); then a table of
+contents and the detail sections, each a ``<details>``. The report's own figures are inline; the
+sweep's images are linked from ``images/`` beside the page (lazily loaded); no external URL.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +17,8 @@ from ..sweep.results import read_results_json
 from . import plots, representations, seed_section
 from .data import load_report_data
 from .images import colorbar_png
-from .page import _figure, _img, _load_png, _mosaic_png, _table
+from .findings import findings, findings_html
+from .page import _figure, _img, _table, tile_table
 from .parallel import FigurePool, Shared, drawn, worker_count
 from .summary import markdown, reference_table, summary_table, transport_table
 
@@ -24,50 +31,65 @@ td.l,th.l{text-align:left}img{max-width:100%;image-rendering:pixelated}
 figure{margin:12px 0}figcaption{font-size:.85em;color:#555}
 .grid{display:flex;gap:18px;flex-wrap:wrap;align-items:flex-start}
 details{margin:6px 0}code{background:#f6f6f6;padding:0 3px}
+h1{margin:0 0 4px}.meta{margin:0 0 8px;color:#555;font-size:.85em}
+.findings{font-size:1.02em;line-height:1.45;margin:6px 0 4px;max-width:1400px}
+.mission{gap:12px}.mission figure{margin:4px 0;width:660px}.mission img{width:660px}
+.mission figcaption{font-size:.78em}
+nav.toc{font-size:.9em;margin:8px 0}nav.toc ol{columns:3;margin:4px 0}
+details.section>summary{cursor:pointer}details.section>summary h2{display:inline-block;
+margin:.8em 0 .3em;border:0}details.section{border-bottom:1px solid #ddd}
+table.tiles td,table.tiles th{padding:1px;border:0;font-size:.8em;vertical-align:middle}
+img.tile{display:block;max-width:none}
 """
 
 
-def _grid_models_envmaps(images: Path, scenes, envmaps, degree: int):
-    tiles = []
-    for env in envmaps:
-        row = []
-        for scene in scenes:
-            base = image_stem(scene, env)
-            row += [_load_png(images / f"{base}__gt.png"),
-                    _load_png(images / f"{base}__q-none__L{degree}.png"),
-                    _load_png(images / f"{base}__q-none__L{degree}__error.png")]
-        tiles.append(row)
-    return _mosaic_png(tiles)
+def _html_figure(inner: str | None, caption: str) -> str:
+    if not inner:
+        return ""
+    return f"<figure>{inner}<figcaption>{html.escape(caption)}</figcaption></figure>"
 
 
-def _grid_samples_degrees(images: Path, scene, env, sampler, window, counts, degrees, error: bool):
+def _grid_models_envmaps(images: Path, scenes, envmaps, degree: int) -> str | None:
+    """Per scene a table of linked tiles (rows = envmaps; GT | SH | error), the scenes side by side."""
+    blocks = []
+    for scene in scenes:
+        rows = [[f"{image_stem(scene, env)}__gt.png", f"{image_stem(scene, env)}__q-none__L{degree}.png",
+                 f"{image_stem(scene, env)}__q-none__L{degree}__error.png"] for env in envmaps]
+        table = tile_table(images, rows, columns=[f"{scene}: GT", f"SH L{degree}", "error"], row_labels=list(envmaps))
+        if table:
+            blocks.append(table)
+    return f"<div class='grid'>{''.join(blocks)}</div>" if blocks else None
+
+
+def _grid_samples_degrees(images: Path, scene, env, sampler, window, counts, degrees, error: bool) -> str | None:
     suffix = "__error" if error else ""
     base = image_stem(scene, env)
-    rows = [[_load_png(images / f"{base}__q-none__L{d}{suffix}.png") for d in degrees]]
-    rows += [[_load_png(images / f"{base}__mc-{sampler}-{window}-N{n}__L{d}{suffix}.png") for d in degrees] for n in counts]
-    return _mosaic_png(rows)
+    rows = [[f"{base}__q-none__L{d}{suffix}.png" for d in degrees]]
+    rows += [[f"{base}__mc-{sampler}-{window}-N{n}__L{d}{suffix}.png" for d in degrees] for n in counts]
+    return tile_table(images, rows, columns=[f"L{d}" for d in degrees],
+                      row_labels=["quadrature"] + [f"N = {n}" for n in counts])
 
 
 def _grid_transports(images: Path, scene, envmaps, degree: int, main_depth: int, prt_depths: dict,
-                     gt_names: dict | None = None):
+                     gt_names: dict | None = None) -> str | None:
     """Rows = envmaps; per transport its GT | its image | its error map (missing files leave gaps).
 
     ``gt_names``: results.json ``figures.gt_images`` ({"scene/envmap": {max_depth: PNG name}}): the
     sweep names its GT images, the report reads the names (no sweep code imported).
     """
     gt_names = gt_names or {}
-    rows = []
+    rows, columns = [], []
+    for transport, depth in [("unshadowed", main_depth)] + list(prt_depths.items()):
+        columns += [f"GT ({_depth(depth)})", transport, "error"]
     for env in envmaps:
         base = image_stem(scene, env)
         row = []
         for transport, depth in [("unshadowed", main_depth)] + list(prt_depths.items()):
             tag = "" if transport == "unshadowed" else f"-{transport}"
-            gt = gt_names.get(f"{scene}/{env}", {}).get(str(depth))
-            row += [_load_png(images / gt) if gt else None,
-                    _load_png(images / f"{base}__q-none{tag}__L{degree}.png"),
-                    _load_png(images / f"{base}__q-none{tag}__L{degree}__error.png")]
+            row += [gt_names.get(f"{scene}/{env}", {}).get(str(depth)), f"{base}__q-none{tag}__L{degree}.png",
+                    f"{base}__q-none{tag}__L{degree}__error.png"]
         rows.append(row)
-    return _mosaic_png(rows)
+    return tile_table(images, rows, columns=columns, row_labels=list(envmaps))
 
 
 PRT_KINDS = ("shadowed", "interreflected")
@@ -109,12 +131,11 @@ def _prt_section(rows, config, images: Path, gt_names: dict | None = None, figur
         prt_depths = {t: found[t] for t in PRT_KINDS if t in found}  # transport -> max_depth of its GT
         envmaps = list(dict.fromkeys(r[1] for r in table if r[0] == scene))
         for degree in sorted({degrees[-1]} | ({2} & set(degrees))) if degrees else []:
-            png = _grid_transports(images, scene, envmaps, degree, main_depth, prt_depths, gt_names)
+            grid = _grid_transports(images, scene, envmaps, degree, main_depth, prt_depths, gt_names)
             columns = " | ".join(f"GT ({_depth(d)}) | {t} | error" for t, d in
                                  [("unshadowed", main_depth)] + list(prt_depths.items()))
-            if png:
-                parts.append(_figure(png, f"{scene}, degree {degree}: rows = envmaps ({', '.join(envmaps)}); "
-                                          f"columns = {columns}."))
+            parts.append(_html_figure(grid, f"{scene}, degree {degree}: rows = envmaps ({', '.join(envmaps)}); "
+                                            f"columns = {columns}."))
     return "\n".join(parts)
 
 
@@ -180,14 +201,6 @@ def build_html(folder, data=None) -> str:
         mc_scene = max(seeds, key=seeds.get, default=None)
         if mc_scene is not None and seeds[mc_scene]:
             pool.submit("coefficients", "plots:error_vs_samples", Shared("data"), mc_scene, metric="coeff_rel_error")
-        degrees, samplers = config.get("image_degrees") or [], config.get("samplers") or []
-        if degrees and samplers:  # the samples x degrees mosaics: 2 per (scene, envmap)
-            window = (config.get("mc_windows") or ["none"])[0]
-            for scene in scenes:
-                for env in envmaps:
-                    for error in (False, True):
-                        pool.submit(("samples-grid", scene, env, error), "html:_grid_samples_degrees", images, scene,
-                                    env, samplers[0], window, config["samples"], degrees, error)
         return _page(folder, data, doc, config, scenes, envmaps, all_scenes, images, pool)
 
 
@@ -201,24 +214,101 @@ def _mc_seeds(data, scene: str) -> int:
     return sum(len(data.mc.get(key)["resolved"]) for key in data.mc.keys() if key[0] == scene)
 
 
+def _opening(data, groups, found) -> str:
+    """The first screen: the findings paragraph and the two mission figures."""
+    by = {f.topic: f for f in found}
+    degree_png = plots.overview_degree(data.rows, groups)
+    mc = by.get("samplers")
+    samples_png = plots.overview_samples(data, mc.numbers["scene"], mc.numbers["degree"], groups) if mc else None
+    exact = sorted({r["scene"] for r in data.rows if r.get("reference") == "exact"})
+    figures = []
+    if degree_png:
+        figures.append(_figure(degree_png, "Error vs SH degree per scene: median over envmaps (band: min–max), "
+                                           "unshadowed quadrature without window. Dash-dot: GT noise floor of the "
+                                           "path-traced scenes" + (f" ({', '.join(exact)}: judged against the exact "
+                                           "reference, no noise floor)" if exact else "") + "; dotted: the "
+                                           "Ramamoorthi–Hanrahan truncation bound; open ▽: unresolved, at its 95 % "
+                                           "upper bound."))
+    if samples_png:
+        figures.append(_figure(samples_png, f"Error vs MC sample count N per sampler ({mc.numbers['scene']}, degree "
+                                            f"{mc.numbers['degree']}): median over envmaps of the median over seeds "
+                                            "(per envmap: the scene's section); dotted: quadrature (N → ∞), median "
+                                            "over envmaps; dash-dot: GT "
+                                            "noise floor where a path tracer judged; open ▽: unresolved, at its 95 % "
+                                            "upper bound."))
+    return findings_html(found) + (f"<div class='grid mission'>{''.join(figures)}</div>" if figures else "")
+
+
+def _slug(title: str) -> str:
+    import re
+
+    return "s-" + (re.sub(r"[^a-z0-9]+", "-", re.sub(r"<[^>]+>", "", title).lower()).strip("-") or "section")
+
+
+OPEN_SECTIONS = ("Summary",)  # the detail sections open on load; the others wait for a click (and load nothing)
+
+
+def collapsible(body: str) -> tuple[str, str]:
+    """(table of contents, body) with every ``<h2>`` section of ``body`` in a ``<details>`` of its own."""
+    import re
+
+    pieces = re.split(r"(?=<h2>)", body)
+    out, toc, used = [pieces[0]] if not pieces[0].startswith("<h2>") else [], [], set()
+    for piece in pieces:
+        m = re.match(r"<h2>(.*?)</h2>", piece, re.S)
+        if not m:
+            continue
+        title = m.group(1)
+        slug = _slug(title)
+        while slug in used:
+            slug += "-"
+        used.add(slug)
+        plain = re.sub(r"<[^>]+>", "", title)
+        is_open = " open" if plain in OPEN_SECTIONS else ""
+        out.append(f"<details class='section' id='{slug}'{is_open}><summary><h2>{title}</h2></summary>"
+                   f"{piece[m.end():]}</details>")
+        toc.append(f"<li><a href='#{slug}'>{html.escape(html.unescape(plain))}</a></li>")
+    nav = f"<nav class='toc'><b>Contents</b><ol>{''.join(toc)}</ol></nav>" if toc else ""
+    return nav, "\n".join(out)
+
+
+# a link to a section opens it (a closed <details> would hide its target)
+TOC_SCRIPT = """
+(function () {
+  function openTarget() {
+    var id = decodeURIComponent(location.hash.slice(1)), el = id && document.getElementById(id);
+    if (el && el.tagName === 'DETAILS') { el.open = true; }
+  }
+  window.addEventListener('hashchange', openTarget);
+  openTarget();
+})();
+"""
+
+
 def _page(folder, data, doc, config, scenes, envmaps, all_scenes, images, pool) -> str:
     rows = data.rows
     prov, groups = doc["provenance"], doc.get("groups", {})
-    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>shbench: {html.escape(config['name'])}</title>"
-             f"<style>{STYLE}{seed_section.STYLE}</style></head><body>",
-             f"<h1>shbench sweep <code>{html.escape(config['name'])}</code></h1>",
-             f"<p>{data.n_points} points &middot; {len(data.scenes)} scene(s) &times; {len(envmaps)} envmap(s) &middot; "
-             f"degrees {min(config['degrees'])}–{max(config['degrees'])} &middot; GT {config['ground_truth']['spp']} spp "
-             f"{html.escape(config['ground_truth']['sampler'])}, max_depth {config['ground_truth']['max_depth']}, "
-             f"{config['ground_truth']['resolution']}² px &middot; variant {html.escape(str(prov['variant']))} &middot; "
-             f"{doc['timings']['total_seconds']:.1f} s</p>",
+    found = findings(data)
+    head = [f"<!doctype html><html><head><meta charset='utf-8'><title>shbench: {html.escape(config['name'])}</title>"
+            f"<style>{STYLE}{seed_section.STYLE}</style></head><body>",
+            f"<h1>shbench sweep <code>{html.escape(config['name'])}</code></h1>",
+            f"<p class='meta'>{data.n_points} points &middot; {len(data.scenes)} scene(s) &times; {len(envmaps)} envmap(s) "
+            f"&middot; degrees {min(config['degrees'])}–{max(config['degrees'])} &middot; GT {config['ground_truth']['spp']} "
+            f"spp {html.escape(config['ground_truth']['sampler'])}, max_depth {config['ground_truth']['max_depth']}, "
+            f"{config['ground_truth']['resolution']}² px &middot; variant {html.escape(str(prov['variant']))} &middot; "
+            f"{doc['timings']['total_seconds']:.1f} s &middot; error: noise-debiased relative RMS vs the reference "
+            "(<a href='#s-how-to-read-the-numbers'>how to read it</a>)</p>",
+            _opening(data, groups, found)]
+    parts = ["<h2>How to read the numbers</h2>",
              "<p>Error = relative RMS error of the SH-shaded image against the Mitsuba path-traced ground truth "
              "over fully covered pixels, <b>noise-debiased</b>: sqrt(max(MSE − σ², 0)) / rms(GT), σ² measured from two "
              "independent half renders. The GT noise floor (σ / rms(GT)) is drawn wherever errors are. "
              "On convex scenes the unshadowed points are judged against the <b>exact reference</b> instead "
              "(deterministic irradiance, no noise floor; its stated accuracy takes the floor's place). "
              "A point whose error is not resolved (debiased z &lt; 3) is shown as its one-sided 95 % upper "
-             "bound, <code>&lt; x %</code>, and drawn as an open marker with a downward arrow.</p>"]
+             "bound, <code>&lt; x %</code>, and drawn as an open marker with a downward arrow. The findings above "
+             "are computed from the results by <code>harness.report.findings</code> (its docstring states the "
+             "rule behind each sentence).</p>"]
     counts = data.unresolved
     per_method = ", ".join(f"{m} {n}" for m, n in counts["per_method"].items()) or "none"
     header, table = summary_table(data, groups)
@@ -254,26 +344,28 @@ def _page(folder, data, doc, config, scenes, envmaps, all_scenes, images, pool) 
     degrees = config.get("image_degrees") or []
     if degrees:
         parts.append("<h2>Images: GT | SH | error</h2>")
-        parts.append(f"<p>Error heat map legend: {_img(colorbar_png(), 'error colour bar', 260)}</p>")
+        parts.append(f"<p>Error heat map legend: {_img(colorbar_png(), 'error colour bar', 260)} &middot; the tiles "
+                     "are the sweep's own files (<code>images/</code>, beside this page), loaded when shown.</p>")
         for degree in sorted({degrees[0], degrees[-1]} | ({2} & set(degrees))):
-            png = _grid_models_envmaps(images, scenes, envmaps, degree)
-            if png:
-                parts.append(_figure(png, f"Quadrature, degree {degree}: rows = envmaps ({', '.join(envmaps)}); "
-                                          f"columns = GT | SH | error for each scene ({', '.join(scenes)})."))
+            grid = _grid_models_envmaps(images, scenes, envmaps, degree)
+            parts.append(_html_figure(grid, f"Quadrature, degree {degree}: rows = envmaps ({', '.join(envmaps)}); "
+                                            f"columns = GT | SH | error for each scene ({', '.join(scenes)})."))
         samplers = config.get("samplers") or []
         if samplers:
             counts = config["samples"]
+            window = (config.get("mc_windows") or ["none"])[0]
             parts.append(f"<h3>Samples × degrees ({html.escape(samplers[0])}, seed {config['seeds'][0]})</h3>")
             for scene in scenes:
                 for env in envmaps:
-                    sh, err = (pool.result(("samples-grid", scene, env, error)) for error in (False, True))
+                    sh, err = (_grid_samples_degrees(images, scene, env, samplers[0], window, counts, degrees, error)
+                               for error in (False, True))
                     if sh is None:
                         continue
                     cap = (f"rows: quadrature, then N = {', '.join(map(str, counts))}; columns: degree "
                            f"{', '.join(map(str, degrees))}")
-                    parts.append(f"<details{' open' if (scene, env) == (scenes[0], envmaps[0]) else ''}>"
-                                 f"<summary>{html.escape(scene)} / {html.escape(env)}</summary><div class='grid'>"
-                                 f"{_figure(sh, 'SH images: ' + cap)}{_figure(err, 'error maps: ' + cap)}</div></details>")
+                    parts.append(f"<details><summary>{html.escape(scene)} / {html.escape(env)}</summary>"
+                                 f"<div class='grid'>{_html_figure(sh, 'SH images: ' + cap)}"
+                                 f"{_html_figure(err, 'error maps: ' + cap)}</div></details>")
     parts.append(_bench_section(folder))
     p = prov
     parts.append("<h2>Provenance</h2><table>" + "".join(
@@ -282,8 +374,9 @@ def _page(folder, data, doc, config, scenes, envmaps, all_scenes, images, pool) 
                      ("mitsuba", p.get("mitsuba")), ("drjit", p.get("drjit")), ("libLLVM", p.get("llvm")),
                      ("variant", p.get("variant")), ("machine", p.get("machine")), ("config hash", p.get("config_hash"))])
         + "</table>")
-    parts.append(f"<script>{seed_section.SCRIPT}</script></body></html>")
-    return "\n".join(x for x in parts if x)
+    toc, body = collapsible("\n".join(x for x in parts if x))
+    tail = [f"<script>{seed_section.SCRIPT}{TOC_SCRIPT}</script></body></html>"]
+    return "\n".join(x for x in head + [toc, body] + tail if x)
 
 
 def write_report(folder) -> Path:

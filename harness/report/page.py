@@ -1,7 +1,9 @@
-"""Building blocks of the self-contained report page: inline PNGs, figures, tables.
+"""Building blocks of the report page: inline figures, linked image tiles, tables.
 
-Every image is embedded as a ``data:`` URI, so the page needs no other file
-and makes no request (``tests/test_report_browser.py``).
+The report's own figures (plots, drawn here) are embedded as ``data:`` URIs; the
+sweep's images (``images/`` beside ``report.html``) are linked by relative URL
+and loaded lazily, at the size they have on disk, so no byte is in the folder
+twice. The page makes no request outside its folder (``tests/test_report_browser.py``).
 """
 
 from __future__ import annotations
@@ -65,6 +67,62 @@ def _mosaic_png(rows) -> bytes | None:
     buf = io.BytesIO()
     Image.fromarray(mosaic(rows)).save(buf, format="WEBP", quality=MOSAIC_WEBP_QUALITY, method=2)
     return buf.getvalue()
+
+
+IMAGES_URL = "images"  # the sweep's image folder (harness.sweep: IMAGES_DIR), beside report.html
+
+
+def file_url(name: str) -> str:
+    """Relative URL of a file of the sweep's image folder."""
+    from urllib.parse import quote
+
+    return f"{IMAGES_URL}/{quote(name)}"
+
+
+def linked_img(images: Path, name: str | None, alt: str, css: str = "fig") -> str:
+    """A lazily loaded ``<img>`` of ``images/name`` ('' when the file is missing)."""
+    if not name or not (images / name).is_file():
+        return ""
+    return f'<img class="{css}" loading="lazy" src="{file_url(name)}" alt="{html.escape(alt)}">'
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    from PIL import Image
+
+    with Image.open(path) as im:  # reads the header only
+        return im.size
+
+
+def tile(images: Path, name: str | None, alt: str) -> str:
+    """One tile of an image grid: ``images/name`` linked, shown at its size (at least MIN_TILE px, nearest
+    neighbour, as :func:`~harness.report.images.mosaic` enlarges small renders); '' when missing."""
+    from .images import MIN_TILE
+
+    if not name or not (images / name).is_file():
+        return ""
+    w, h = _png_size(images / name)
+    f = max(1, -(-MIN_TILE // max(w, h, 1)))
+    return (f'<img class="tile" loading="lazy" src="{file_url(name)}" width="{w * f}" height="{h * f}" '
+            f'alt="{html.escape(alt)}">')
+
+
+def tile_table(images: Path, rows, *, columns=None, row_labels=None) -> str | None:
+    """A table of linked tiles: ``rows`` of file names (None: a gap); None when every file is missing.
+
+    ``columns``: header labels (one per column); ``row_labels``: one per row, shown at its left.
+    """
+    cells = [[tile(images, name, name or "") if name else "" for name in row] for row in rows]
+    if not any(c for row in cells for c in row):
+        return None
+    out = ["<table class='tiles'>"]
+    if columns:
+        out.append("<tr>" + ("<th></th>" if row_labels else "") +
+                   "".join(f"<th>{html.escape(c)}</th>" for c in columns) + "</tr>")
+    for i, row in enumerate(cells):
+        label = f"<th class='l'>{html.escape(row_labels[i])}</th>" if row_labels else ""
+        out.append("<tr>" + label + "".join(f"<td>{c}</td>" for c in row) + "</tr>")
+    out.append("</table>")
+    return "".join(out)
 
 
 def _table(header, rows, left=2) -> str:

@@ -123,13 +123,13 @@ def _finish_grid(axes, used: int, n_cols: int) -> None:
     axes[0, 0].legend(fontsize=6)
 
 
-def _add_bands(ax, bands, colors) -> None:
+def _add_bands(ax, bands, colors, alpha: float = 0.2) -> None:
     """Filled polygons (spread bands) as one collection: one artist per panel, not one per curve."""
     if not bands:
         return
     from matplotlib.collections import PolyCollection
 
-    ax.add_collection(PolyCollection(bands, facecolors=colors, edgecolors="none", alpha=0.2), autolim=True)
+    ax.add_collection(PolyCollection(bands, facecolors=colors, edgecolors="none", alpha=alpha), autolim=True)
 
 
 def _add_levels(ax, levels) -> None:
@@ -358,3 +358,134 @@ def transport_comparison(rows, scene: str, metric: str = "rel_rmse_debiased") ->
     _finish_grid(axes, len(prt_envmaps), n_cols)
     fig.suptitle(f"{scene}: unshadowed SH vs shadowed vs interreflected PRT", fontsize=10)
     return _png(fig)
+
+
+# ------------------------------------------------------------------ the page's opening figures
+OVERVIEW_SIZE = (6.6, 3.7)  # inches at OVERVIEW_DPI: 660 x 370 px, two side by side on a 1400 px screen
+OVERVIEW_DPI = 100
+
+
+def _shown(r) -> float | None:
+    """A point as the figures draw it: its error, or its one-sided 95 % upper bound when unresolved."""
+    y = r.get("rel_rmse_debiased") if _resolved(r) else r.get("rel_rmse_upper")
+    return float(y) if _finite(y) else None
+
+
+def _overview_png(fig) -> bytes:
+    _plain_log_labels(fig)
+    fig.subplots_adjust(left=0.11, right=0.73, bottom=0.14, top=0.90)
+    return figure_png(fig, dpi=OVERVIEW_DPI)
+
+
+def overview_degree(rows, groups: dict) -> bytes | None:
+    """Error vs SH degree, one curve per scene: median over envmaps (line), min-max over envmaps (band).
+
+    Unshadowed quadrature without window. An unresolved point counts at its upper bound and draws an
+    open ``v`` at the largest such bound of its degree; dash-dot: each path-traced scene's median GT
+    noise floor; dotted: the Ramamoorthi-Hanrahan clamped-cosine truncation bound.
+    """
+    q = [r for r in rows if r["method"] == "quadrature" and r.get("window") == "none" and _unshadowed(r)
+         and r.get("degree") is not None]
+    if not q:
+        return None
+    plt = _plt()
+    scenes = list(dict.fromkeys(r["scene"] for r in q))
+    fig, ax = plt.subplots(figsize=OVERVIEW_SIZE)
+    colors = plt.cm.tab10(np.arange(len(scenes)) % 10)
+    degrees = sorted({r["degree"] for r in q})
+    for color, scene in zip(colors, scenes):
+        mine = [r for r in q if r["scene"] == scene]
+        by_d = {}
+        for r in mine:
+            y = _shown(r)
+            if y is not None:
+                by_d.setdefault(r["degree"], []).append((y, _resolved(r)))
+        ds = sorted(by_d)
+        if not ds:
+            continue
+        med = [float(np.median([y for y, _ in by_d[d]])) for d in ds]
+        _add_bands(ax, [list(zip(ds, [min(y for y, _ in by_d[d]) for d in ds]))
+                        + list(zip(ds[::-1], [max(y for y, _ in by_d[d]) for d in ds[::-1]]))], [color], alpha=0.1)
+        exact = all(r.get("reference") == "exact" for r in mine)
+        ax.plot(ds, med, "o-", color=color, ms=3, lw=1.3, label=scene + (" (exact ref.)" if exact else ""))
+        bounds = [(d, max(y for y, ok in by_d[d] if not ok)) for d in ds if any(not ok for _, ok in by_d[d])]
+        if bounds:
+            ax.plot(*zip(*bounds), "v", mfc="none", mec=color, ms=6, ls="none")
+        floors = [(groups.get(f"{scene} / {env}") or {}).get("gt_noise_rel_rmse")
+                  for env in dict.fromkeys(r["envmap"] for r in mine)]
+        floors = [f for f in floors if _finite(f)]
+        if floors and not exact:
+            ax.axhline(float(np.median(floors)), color=color, lw=0.9, ls="-.")
+    ax.plot(degrees, [truncation_bound(d) for d in degrees], "k:", lw=1, label="R&H truncation bound")
+    ax.plot([], [], "k-.", lw=0.9, label="GT noise floor (median)")
+    if any(not _resolved(r) for r in q):
+        ax.plot([], [], "v", mfc="none", mec="k", ls="none", label="unresolved: 95 % upper bound")
+    _degree_axis(ax, "Error vs SH degree per scene (quadrature; band: min-max over envmaps)", "rel_rmse_debiased")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    return _overview_png(fig)
+
+
+def overview_samples(data, scene: str, degree: int, groups: dict) -> bytes | None:
+    """Error vs MC sample count N on ``scene`` at ``degree``, one curve per sampler.
+
+    Per sampler and N: the median over seeds per envmap (a point counts at its upper bound when most
+    seeds are unresolved: open ``v``), then the median over envmaps (the per-envmap curves are in the
+    scene's own section); black
+    dotted: the quadrature error (N -> infinity), median over envmaps; dash-dot: the median GT noise
+    floor when a path tracer judged the scene; dashed: slope N^-1/2.
+    """
+    from .summary import mc_median_cell
+
+    keys = [k for k in data.mc.keys() if k[0] == scene and k[3] == "none" and k[4] == "unshadowed" and k[5] == degree]
+    if not keys:
+        return None
+    plt = _plt()
+    samplers = list(dict.fromkeys(k[2] for k in keys))
+    fig, ax = plt.subplots(figsize=OVERVIEW_SIZE)
+    colors = plt.cm.tab10(np.arange(len(samplers)) % 10)
+    counts = sorted({k[6] for k in keys})
+    starts = []
+    for color, sampler in zip(colors, samplers):
+        by_n = {}
+        for k in keys:
+            if k[2] != sampler:
+                continue
+            cell = mc_median_cell(data.mc.get(k))
+            y = None if cell is None else (cell.value if cell.resolved else cell.upper)
+            if _finite(y):
+                by_n.setdefault(k[6], []).append((y, cell.resolved))
+        ns = sorted(by_n)
+        if not ns:
+            continue
+        med = [float(np.median([y for y, _ in by_n[n]])) for n in ns]  # no band: four overlapping ones hide the lines
+        ax.plot(ns, med, "o-", color=color, ms=3, lw=1.3, label=sampler)
+        starts.append((ns[0], med[0]))
+        bounds = [(n, max(y for y, ok in by_n[n] if not ok)) for n in ns if any(not ok for _, ok in by_n[n])]
+        if bounds:
+            ax.plot(*zip(*bounds), "v", mfc="none", mec=color, ms=6, ls="none")
+    quad = [_shown(r) for r in data.rows if r["method"] == "quadrature" and r["scene"] == scene
+            and r.get("window") == "none" and _unshadowed(r) and r.get("degree") == degree]
+    quad = [y for y in quad if y is not None]
+    if quad:
+        ax.axhline(float(np.median(quad)), color="k", lw=1.1, ls=":", label="quadrature (N → ∞)")
+    envmaps = list(dict.fromkeys(k[1] for k in keys))
+    infos = [groups.get(f"{scene} / {env}") or {} for env in envmaps]
+    floors = [i.get("gt_noise_rel_rmse") for i in infos if not (i.get("reference") or {}).get("used")]
+    floors = [f for f in floors if _finite(f)]
+    if floors:
+        ax.axhline(float(np.median(floors)), color="tab:red", lw=0.9, ls="-.", label="GT noise floor (median)")
+    if len(counts) > 1 and starts:  # through the highest curve's first point
+        n0, y0 = max(starts, key=lambda p: p[1])
+        ns = np.array([n for n in counts if n >= n0], float)
+        ax.plot(ns, y0 * (ns / n0) ** -0.5, "k--", lw=0.8, label="N^-1/2")
+    if any(not p["resolved"].all() for p in (data.mc.get(k) for k in keys)):
+        ax.plot([], [], "v", mfc="none", mec="k", ls="none", label="unresolved: 95 % upper bound")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("MC samples N", fontsize=8)
+    ax.set_ylabel("rel_rmse_debiased", fontsize=8)
+    ax.set_title(f"Error vs N per sampler ({scene}, degree {degree}; median over envmaps)", fontsize=9)
+    ax.grid(True, alpha=0.25)
+    ax.tick_params(labelsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    return _overview_png(fig)

@@ -142,19 +142,19 @@ def figure_jobs(rows, images: Path) -> list:
     jobs = []
     for scene in dict.fromkeys(r["scene"] for r in reps):
         jobs.append((("floats", scene), "representations:error_vs_floats", ("rows", scene)))
-        for env in dict.fromkeys(r["envmap"] for r in reps if r["scene"] == scene):
-            jobs.append((("rep-images", scene, env), "representations:images_mosaic",
-                         (images, image_stem(scene, env), tuple(names))))
     return jobs
 
 
-def images_mosaic(images: Path, base: str, names) -> bytes | None:
-    """GT then each representation's image (top row) over their error maps (bottom row), one WebP."""
-    from .page import _load_png, _mosaic_png
+def images_grid(images: Path, base: str, names) -> str | None:
+    """GT, then each representation's image over its error map: linked tiles (``images/``), wrapping."""
+    from .page import tile_table
 
-    shaded = [_load_png(images / f"{base}__gt.png")] + [_load_png(images / f"{base}__rep-{n}.png") for n in names]
-    errors = [None] + [_load_png(images / f"{base}__rep-{n}__error.png") for n in names]
-    return _mosaic_png([shaded, errors])
+    cells = [tile_table(images, [[f"{base}__gt.png"], [None]], columns=["GT"])]
+    cells += [tile_table(images, [[f"{base}__rep-{n}.png"], [f"{base}__rep-{n}__error.png"]], columns=[n])
+              for n in names]
+    if all(c is None for c in cells):
+        return None
+    return "<div class='grid'>" + "".join(c for c in cells if c) + "</div>"
 
 
 def section(rows, config: dict, images: Path, figures=None) -> str:
@@ -187,9 +187,9 @@ def section(rows, config: dict, images: Path, figures=None) -> str:
     for scene in dict.fromkeys(r["scene"] for r in reps):
         for env in dict.fromkeys(r["envmap"] for r in reps if r["scene"] == scene):
             base = image_stem(scene, env)
-            png = drawn(figures, ("rep-images", scene, env), images_mosaic, images, base, tuple(names))
-            if png is None:
+            grid = images_grid(images, base, tuple(names))
+            if grid is None:
                 continue
-            parts.append(f"<details{' open' if not parts[-1].startswith('<details') else ''}><summary>"
-                         f"{html.escape(scene)} / {html.escape(env)}</summary>{_figure(png, base)}</details>")
+            parts.append(f"<details><summary>{html.escape(scene)} / {html.escape(env)}</summary>"
+                         f"<figure>{grid}<figcaption>{html.escape(base)}</figcaption></figure></details>")
     return "\n".join(parts)

@@ -58,7 +58,7 @@ SCRIPT = r"""
       cache[src] = {w: w, h: h, f: f, m: m};
       done(cache[src]);
     };
-    im.src = src;
+    im.src = (window.SHBENCH_HDR || {})[src] || src;  // a key of the page's one copy of each tile, or a URI
   }
   function srgb(x) { return x <= 0.0031308 ? 12.92 * x : 1.055 * Math.pow(x, 1 / 2.4) - 0.055; }
   function draw(cv) {
@@ -110,9 +110,10 @@ def _mime(name: str) -> str:
 
 
 def _file_img(path: Path, alt: str) -> str:
-    if not path.is_file():
-        return ""
-    return f'<img class="fig" src="{_uri(path.read_bytes(), _mime(path.name))}" alt="{html.escape(alt)}">'
+    """A lazily loaded link to a file of the sweep's ``images/`` (beside the page): never embedded."""
+    from .page import linked_img
+
+    return linked_img(path.parent, path.name, alt)
 
 
 def _figure(inner: str, caption: str) -> str:
@@ -175,13 +176,25 @@ def _read_exr(path: Path):
     return np.stack([np.asarray(channels[c], dtype=np.float32) for c in "RGB"], axis=-1)
 
 
-def hdr_tile(tile_id: str, a_png: bytes, b_png: bytes, label_a: str, label_b: str, exposure: float) -> str:
-    """A canvas showing HDR image a (click: b), tone-mapped in the page at ``exposure`` x the slider."""
-    return (f'<canvas class="hdr" id="{tile_id}" data-show="a" data-a="{_uri(a_png, "image/png")}" '
-            f'data-b="{_uri(b_png, "image/png")}" data-label-a="{html.escape(label_a)}" '
+def hdr_tile(tile_id: str, a_key: str, b_key: str, label_a: str, label_b: str, exposure: float) -> str:
+    """A canvas showing HDR image a (click: b), tone-mapped in the page at ``exposure`` x the slider.
+
+    ``a_key``, ``b_key``: keys of :func:`hdr_store` (each image embedded once however many tiles show it)
+    or ``data:`` URIs. The images stay inline: a canvas may not read back pixels of a ``file:`` image.
+    """
+    return (f'<canvas class="hdr" id="{tile_id}" data-show="a" data-a="{html.escape(a_key)}" '
+            f'data-b="{html.escape(b_key)}" data-label-a="{html.escape(label_a)}" '
             f'data-label-b="{html.escape(label_b)}" data-exposure="{exposure:.6g}" '
             f'title="click: {html.escape(label_a)} / {html.escape(label_b)}"></canvas>'
             f'<div class="tilelabel" id="{tile_id}-label">{html.escape(label_a)}</div>')
+
+
+def hdr_store(images: dict) -> str:
+    """The page's one copy of each HDR tile: ``<script>`` setting ``window.SHBENCH_HDR`` {key: data URI}."""
+    import json
+
+    return "<script>window.SHBENCH_HDR = " + json.dumps({k: _uri(v, "image/png") for k, v in images.items()}) + \
+        ";</script>"
 
 
 EXPOSURE_SLIDER = ('<div class="exposure">Exposure of the HDR tiles: <input type="range" class="exposure-slider" '
@@ -215,7 +228,7 @@ def grid_section(folder: Path, figures: dict, rows: list) -> str:
              "the exact projection (no window) against the Mitsuba ground truth. Each tile shows the SH image; "
              "click it for the GT (and back). The slider re-exposes every HDR tile (Reinhard, sRGB). The number "
              "is the noise-debiased relative RMS error (upper bound when not resolved).</p>", EXPOSURE_SLIDER]
-    decoded, exposures = {}, {}
+    decoded, exposures, used = {}, {}, set()
 
     def png(name):
         if name not in decoded:
@@ -245,12 +258,14 @@ def grid_section(folder: Path, figures: dict, rows: list) -> str:
                 r = _error_of(rows, scene, env, degree)
                 err = "–" if r is None else (_pct(r.get("rel_rmse_debiased")) if r.get("resolved", True)
                                              else "< " + _pct(r.get("rel_rmse_upper")))
-                tile = hdr_tile(f"t-{degree}-{scene}-{env}".replace("/", "_").replace(":", "_"), sh_png, gt_png,
+                tile = hdr_tile(f"t-{degree}-{scene}-{env}".replace("/", "_").replace(":", "_"), sh_name, cell["gt"],
                                 f"SH L{degree}: {err}", "GT (Mitsuba)", exposures.get(cell["gt"], 1.0))
+                used.update((sh_name, cell["gt"]))
                 line.append(f"<td>{tile}</td>")
             table.append("".join(line) + "</tr>")
         table.append("</table>")
         parts.append(f"<h3>Degree {degree}</h3>" + "".join(table))
+    parts.insert(2, hdr_store({name: decoded[name] for name in decoded if name in used}))
     return "\n".join(parts)
 
 
