@@ -558,7 +558,7 @@ def exact_statistics(stats: dict, accuracy: float) -> dict:
 def judged_statistics(judge, shaded: np.ndarray) -> tuple[np.ndarray, dict, dict]:
     """(judged pixels (M_judged, 3, P), RGB statistics, luminance statistics) of a batch of shaded points.
 
-    ``judge``: a sweep judge (:class:`harness.sweep.run.Judge`: ``y``, ``var``,
+    ``judge``: a sweep judge (:class:`harness.sweep.context.Judge`: ``y``, ``var``,
     ``lum_var``, ``judged``, ``kind``, ``accuracy``). ``shaded`` (M_gbuffer,
     3, P): P points over the G-buffer's covered pixels;
     the statistics are :func:`~harness.metrics.error_statistics_batch` against

@@ -12,7 +12,7 @@ import pytest
 from harness.cli import main
 from harness.errors import UserError
 from harness.sweep import GroundTruthConfig, SweepConfig, run_sweep
-from harness.sweep import run as sweep_run
+from harness.sweep import execute as sweep_execute, run as sweep_run
 from harness.sweep.executors import DEFAULT_RETRIES, FAULT_ENV, FAULT_LOG_ENV, DaskExecutor, LocalExecutor, \
     make_executor
 
@@ -44,14 +44,14 @@ def test_local_and_two_worker_local_cluster_give_identical_tables(local_result, 
 
 
 def test_a_failing_group_is_reported_and_the_rest_complete(tmp_path, monkeypatch):
-    real = sweep_run.prepare_group
+    real = sweep_execute.prepare_group
 
     def broken(group, config):
         if group.envmap == "sunset":
             raise RuntimeError("simulated renderer crash")
         return real(group, config)
 
-    monkeypatch.setattr(sweep_run, "prepare_group", broken)
+    monkeypatch.setattr(sweep_execute, "prepare_group", broken)
     result = run_sweep(SweepConfig(**TINY), tmp_path, progress=False, executor=LocalExecutor())
     doc = json.loads((tmp_path / "results.json").read_text())
     assert len(doc["failures"]) == 1
@@ -67,7 +67,7 @@ def test_failed_sweep_exits_1_and_names_the_failure(tmp_path, monkeypatch, capsy
     def broken(group, config):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(sweep_run, "prepare_group", broken)
+    monkeypatch.setattr(sweep_execute, "prepare_group", broken)
     config = tmp_path / "c.toml"
     config.write_text('envmaps = ["studio"]\nscenes = ["sphere"]\ndegrees = [0]\n[mc]\nsamplers = []\n'
                       '[ground_truth]\nspp = 2\nresolution = 8\n')

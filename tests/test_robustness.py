@@ -388,7 +388,7 @@ def test_image_names_stay_in_the_images_folder():
     from harness.representations.sweep_points import representation_image_name
     from harness.sweep.plan import Group
     from harness.sweep.rotations import turntable_name
-    from harness.sweep.run import gt_image_name, image_name
+    from harness.sweep.images import gt_image_name, image_name
 
     group = Group(scene="../scenes/ball.toml", envmap="alt/../../../etc/sky.exr")
     stem = image_stem(group.scene, group.envmap)

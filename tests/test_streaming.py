@@ -13,7 +13,7 @@ import pytest
 
 from harness.errors import UserError
 from harness.sweep import GroundTruthConfig, SweepConfig, iter_results, load_results, plan, read_csv, run_sweep
-from harness.sweep import run as sweep_run
+from harness.sweep import record as sweep_record, run as sweep_run
 from harness.sweep.results import COLUMNS, IDENTITY, INTEGER_COLUMNS, METADATA_KEY, METRICS, rows_to_csv, write_part
 
 pa = pytest.importorskip("pyarrow")
@@ -51,7 +51,7 @@ def swept(tmp_path_factory):
 def test_csv_is_the_sorted_list_of_every_row_byte_for_byte(swept):
     result, yielded = swept
     config = SweepConfig(**CONFIG)
-    expected = rows_to_csv(sorted(yielded, key=lambda r: sweep_run._sort_key(r, config)))
+    expected = rows_to_csv(sorted(yielded, key=lambda r: sweep_record.sort_key(r, config)))
     assert (result.output / "results.csv").read_text() == expected
     assert result.n_points == len(yielded) == len(read_csv(result.output / "results.csv"))
 
@@ -209,7 +209,7 @@ def _synthetic_parts(out, config, seed):
                          "window": rng.choice(config.mc_windows if mc else config.windows),
                          "transport": "unshadowed", "degree": rng.choice(config.degrees), "rmse": float(tag)})
             tag += 1
-        write_part(sweep_run._part_file(out, unit), rows)
+        write_part(sweep_record.part_file(out, unit), rows)
         everything += rows
     return units, everything
 
@@ -218,8 +218,8 @@ def _synthetic_parts(out, config, seed):
 def test_merge_of_overlapping_units_is_the_stable_sort(tmp_path, seed):
     config = SweepConfig(**CONFIG)
     units, everything = _synthetic_parts(tmp_path, config, seed)
-    expected = [r["rmse"] for r in sorted(everything, key=lambda r: sweep_run._sort_key(r, config))]
-    assert [r["rmse"] for r in sweep_run.merged_rows(tmp_path, units, config)] == expected
+    expected = [r["rmse"] for r in sorted(everything, key=lambda r: sweep_record.sort_key(r, config))]
+    assert [r["rmse"] for r in sweep_record.merged_rows(tmp_path, units, config)] == expected
 
 
 def test_merge_holds_one_unit_at_a_time(swept, monkeypatch):
@@ -227,15 +227,15 @@ def test_merge_holds_one_unit_at_a_time(swept, monkeypatch):
     has been read whole (only its key columns)."""
     result, _ = swept
     config = SweepConfig(**CONFIG)
-    real, whole = sweep_run.read_part, []
+    real, whole = sweep_record.read_part, []
 
     def counting(path, columns=None):
         if columns is None:
             whole.append(path)
         return real(path, columns)
 
-    monkeypatch.setattr(sweep_run, "read_part", counting)
-    stream = sweep_run.merged_rows(result.output, plan(config), config)
+    monkeypatch.setattr(sweep_record, "read_part", counting)
+    stream = sweep_record.merged_rows(result.output, plan(config), config)
     first = next(stream)
     opened_first = len(whole)
     rows = [first, *stream]

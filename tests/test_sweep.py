@@ -10,7 +10,7 @@ import pytest
 from harness.cli import main
 from harness.errors import UserError
 from harness.sweep import GroundTruthConfig, SweepConfig, from_dict, load_config, run_sweep
-from harness.sweep import run as sweep_run
+from harness.sweep import execute as sweep_execute, images as sweep_images
 from harness.sweep.results import COLUMNS, IDENTITY, read_csv
 
 TINY = dict(name="tiny", envmaps=("studio", "sunset"), scenes=("sphere",), degrees=(0, 1, 2),
@@ -111,7 +111,7 @@ def test_nested_counts_equal_separate_runs(tiny, tmp_path):
 
 def test_resume_after_interruption_gives_the_same_table(tiny, tmp_path, monkeypatch):
     config = SweepConfig(**TINY)
-    real = sweep_run.run_unit
+    real = sweep_execute.run_unit
     calls = {"n": 0}
 
     def flaky(*args, **kwargs):
@@ -120,12 +120,12 @@ def test_resume_after_interruption_gives_the_same_table(tiny, tmp_path, monkeypa
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(sweep_run, "run_unit", flaky)
+    monkeypatch.setattr(sweep_execute, "run_unit", flaky)
     with pytest.raises(KeyboardInterrupt):
         run_sweep(config, tmp_path, progress=False)
     assert len(list((tmp_path / "points").glob("*.json"))) == 6
     assert not (tmp_path / "results.csv").exists()
-    monkeypatch.setattr(sweep_run, "run_unit", real)
+    monkeypatch.setattr(sweep_execute, "run_unit", real)
     result = run_sweep(config, tmp_path, resume=True, progress=False)
     assert result.units_resumed == 6 and result.units_run == 2 * (1 + 2 * 2) - 6
     assert (tmp_path / "results.csv").read_bytes() == (tiny.output / "results.csv").read_bytes()
@@ -555,7 +555,7 @@ def test_point_images_are_those_the_report_shows_unless_all(images):
     from harness.sweep.plan import plan
 
     config = SweepConfig(**dict(TINY, windows=("none", "hann"), images=images))
-    stored = {(u.method, u.window, u.sampler, u.seed) for u in plan(config) if sweep_run._stores_images(u, config)}
+    stored = {(u.method, u.window, u.sampler, u.seed) for u in plan(config) if sweep_images.stores_images(u, config)}
     expected = {("quadrature", "none", None, None), ("mc", "none", "uniform", 0)}
     if images == "all":
         expected |= {("quadrature", "hann", None, None), ("mc", "none", "stratified", 0)}

@@ -95,7 +95,7 @@ class GroundTruthConfig:
     """Path-tracer settings shared by every group of a sweep.
 
     ``spp`` is the first render; for groups without an exact reference the
-    GT is refined (progressive ground truth, :func:`harness.sweep.run.refine_ground_truths`)
+    GT is refined (progressive ground truth, :func:`harness.sweep.refine.refine_ground_truths`)
     until its noise floor is at most 1/3 of the smallest quadrature error it
     judges, or ``target_noise`` (a relative RMS floor; 0 = only the 1/3 rule)
     if that is lower, up to ``max_spp`` (0 = ``spp``: no refinement).

@@ -3,7 +3,7 @@
 The unit of work is one group - (scene, envmap) under the sweep's GT settings:
 its ground truth, G-buffer, transfer and every point of it - so each worker
 renders each GT once. A group's work is a pure function of its inputs, the
-``compute`` an executor is given (:func:`harness.sweep.run.compute_group`,
+``compute`` an executor is given (:func:`harness.sweep.execute.compute_group`,
 a module-level function, so it reaches Dask workers by name): results (rows and image bytes)
 come back to the client, which writes them atomically, so resume works the
 same everywhere and a retried task recomputes the same numbers. Workers that
