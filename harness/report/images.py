@@ -13,8 +13,15 @@ ERROR_SCALE = 0.25  # heat-map full scale: |SH - GT| luminance = 25 % of the GT'
 ERROR_COLORMAP = "inferno"
 
 
+ERROR_LEVELS = 255  # heat-map colours: with the black outside the mask, 256 -- one palette PNG, lossless
+
+
 def error_heatmap(reference, estimate, mask, scale: float | None = None) -> np.ndarray:
-    """(H, W, 3) uint8: |luminance error| / (scale * mean reference luminance), inferno colours."""
+    """(H, W, 3) uint8: |luminance error| / (scale * mean reference luminance), inferno colours.
+
+    :data:`ERROR_LEVELS` colours of the map and black outside ``mask``: at most 256 colours, so
+    :func:`compact_png_bytes` stores it as a palette PNG without loss (measured 2x smaller than RGB).
+    """
     from matplotlib import colormaps
 
     m = np.asarray(mask, bool)
@@ -22,9 +29,31 @@ def error_heatmap(reference, estimate, mask, scale: float | None = None) -> np.n
     err = np.abs(rec709_luminance(np.asarray(estimate, np.float64)) - lum_ref)
     mean = float(lum_ref[m].mean()) if m.any() else 1.0
     norm = err / ((scale or ERROR_SCALE) * (mean if mean > 0 else 1.0))
-    rgb = colormaps[ERROR_COLORMAP](np.clip(norm, 0, 1))[..., :3]
+    rgb = colormaps[ERROR_COLORMAP].resampled(ERROR_LEVELS)(np.clip(norm, 0, 1))[..., :3]
     rgb[~m] = 0.0
     return to_uint8(rgb)
+
+
+PNG_LEVEL = 6  # zlib level of compact_png_bytes: on 150 default-sweep previews 5.3 KB at 2.7 ms, level 1 6.5 KB
+# at 1.6 ms, level 9 4.9 KB at 21 ms
+
+
+def compact_png_bytes(pixels: np.ndarray) -> bytes:
+    """PNG of (H, W, 3) uint8 pixels, lossless: a palette PNG when they hold at most 256 colours (error
+    heat maps), else RGB; zlib level :data:`PNG_LEVEL`."""
+    from PIL import Image
+
+    a = np.ascontiguousarray(pixels, dtype=np.uint8)
+    key = (a[..., 0].astype(np.uint32) << 16) | (a[..., 1].astype(np.uint32) << 8) | a[..., 2]
+    colours, index = np.unique(key.ravel(), return_inverse=True)
+    if len(colours) <= 256:
+        image = Image.fromarray(index.reshape(key.shape).astype(np.uint8), "P")
+        image.putpalette(np.stack([colours >> 16, (colours >> 8) & 255, colours & 255], 1).astype(np.uint8).ravel().tolist())
+    else:
+        image = Image.fromarray(a)
+    buf = io.BytesIO()
+    image.save(buf, format="PNG", compress_level=PNG_LEVEL)
+    return buf.getvalue()
 
 
 def colorbar_png(scale: float = ERROR_SCALE, width: int = 256, height: int = 40) -> bytes:
