@@ -225,8 +225,9 @@ def test_prefilter_against_brute_force(rng, alpha):
 
 
 def test_prefilter_default_sampling_error_is_small(rng):
-    """With the default Gauss points (a 65 x 129 map: 2 a texel side) against the brute force, alpha 1
-    and 0.2 (kink-dominated and lobe-dominated); measured 9e-5 and 2e-6."""
+    """With the default Gauss points (a 65 x 128 map: 2 a texel side) against the brute force, alpha 1
+    and 0.2 (kink-dominated and lobe-dominated); measured 4e-6 and 2e-6 with 6 brute-force points, whose own
+    error at the kink is of that size."""
     bitmap = rng.uniform(0.0, 1.0, (65, 128, 3)).astype(np.float32)
     bitmap[20, 7] = 200.0
     env = Environment(bitmap)
@@ -236,6 +237,31 @@ def test_prefilter_default_sampling_error_is_small(rng):
         pick = rng.choice(len(directions), 8, replace=False)
         expected = _brute_force_prefilter(env, alpha, directions[pick], n=6)
         np.testing.assert_allclose(pre.reshape(-1, 3)[pick], expected, rtol=tolerance)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("alpha", [0.05, 0.01])
+def test_prefilter_of_narrow_lobes(rng, alpha):
+    """Lobes a few texels wide (129 x 256 map, a texel 300x the rest): the near-field rule's points
+    (2 and 6 a texel side here) keep the texels within 1e-4 of the brute force (measured 1.3e-5, 8.5e-5)."""
+    bitmap = rng.uniform(0.0, 1.0, (129, 256, 3)).astype(np.float32)
+    bitmap[40, 77] = 300.0
+    pre = gs.prefilter_bitmap(bitmap, alpha)
+    directions = _texel_directions(*pre.shape[:2])
+    pick = rng.choice(len(directions), 12, replace=False)
+    expected = _brute_force_prefilter(Environment(bitmap), alpha, directions[pick], n=12)
+    np.testing.assert_allclose(pre.reshape(-1, 3)[pick], expected, rtol=2e-4)
+
+
+def test_material_alpha():
+    from harness.materials import parse_material
+
+    assert gs.material_alpha(parse_material("ggx:0.2")) == 0.2
+    assert gs.material_alpha(parse_material("roughness:0.5")) == 0.25
+    assert gs.material_alpha(parse_material("mirror")) == 0.0
+    for text in ("diffuse", "plastic:0.1"):
+        with pytest.raises(ValueError, match="not a single GGX lobe"):
+            gs.material_alpha(parse_material(text))
 
 
 def test_prefiltered_size_follows_alpha():

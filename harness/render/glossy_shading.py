@@ -113,6 +113,18 @@ def glossy_method(name: str) -> GlossyMethod:
         raise ValueError(f"unknown glossy method {name!r}; choose one of {', '.join(GLOSSY_METHODS)}") from None
 
 
+def material_alpha(material) -> float:
+    """The GGX alpha a :class:`harness.materials.Material` is shaded with here: its ``alpha`` for ``ggx``,
+    0 for ``mirror``; ``ValueError`` for the others (``diffuse`` is :func:`harness.render.shade_sh`'s,
+    ``plastic`` is a coat over a diffuse base, not one lobe)."""
+    if material.kind == "mirror":
+        return 0.0
+    if material.kind == "ggx" and material.alpha is not None:
+        return _check_alpha(material.alpha)
+    raise ValueError(f"material {material.name!r} ({material.kind}) is not a single GGX lobe: the glossy methods "
+                     "shade ggx:ALPHA and mirror")
+
+
 def _check_alpha(alpha) -> float:
     if isinstance(alpha, bool) or not isinstance(alpha, (int, float, np.integer, np.floating)):
         raise TypeError(f"alpha must be a number, got {type(alpha).__name__}")
@@ -219,13 +231,75 @@ def prefiltered_size(alpha: float, height: int, width: int, samples_per_half_wid
     return h_out, width // k
 
 
-def _sub_samples(alpha: float, height: int) -> int:
-    """Gauss points per texel side, at most 4: 3 per lobe half width, and a point spacing of pi / 128 at most
-    (the lobe's kink at the horizon, r . l = 0, converges slowest: 3e-4 relative on a 65 x 128 map at alpha = 1
-    with one point a texel, 9e-5 with two)."""
+KINK_POINT_SPACING = math.pi / 128
+"""Largest Gauss point spacing [rad] of the far-field texel rule: the lobe's kink at the horizon (r . l = 0)
+converges slowest (one point a texel: 3e-4 relative on a 65 x 128 map at alpha = 1; two: 9e-5)."""
+
+NEAR_HALF_WIDTHS = 8
+"""Texel cells within this many lobe half widths (plus a texel) of theta_r get the near-field rule."""
+
+
+def _sub_samples(alpha: float, height: int) -> tuple[int, int]:
+    """(far, near) Gauss points per texel side: far enough for the horizon kink (at most 4); near, in the
+    rows about the lobe's peak, 3 points a lobe half width as well (at most 8)."""
     spacing = math.pi / (height - 1)
-    needed = max(3.0 * spacing / ggx_lobe_half_width(alpha), spacing / (math.pi / 128))
-    return int(min(4, max(1, math.ceil(needed - 1e-9))))
+    far = int(min(4, max(1, math.ceil(spacing / KINK_POINT_SPACING - 1e-9))))
+    near = int(min(8, max(far, math.ceil(3.0 * spacing / ggx_lobe_half_width(alpha) - 1e-9))))
+    return far, near
+
+
+class _CellRule:
+    """An n x n Gauss-Legendre rule on every texel cell, and the bilinear hats' shares in the Fourier domain.
+
+    Cell c (rows c, c + 1) has theta nodes ``(c + f_g) dtheta``; cell c' (columns c', c' + 1) phi nodes
+    ``(c' + 0.5 + f_h) dphi``. A node gives ``1 - f`` of its weight to the cell's first texel and ``f`` to
+    the second. Along phi that is, per node h, the factor ``(1 - f_h) + f_h exp(-2 pi i k / W)`` on the
+    node row's spectrum; along theta the source spectrum is taken to the nodes' rows,
+    ``(1 - f_g) S_c + f_g S_{c+1}``, so each node row meets the texels it shares.
+    """
+
+    def __init__(self, n: int, spectrum: np.ndarray, width: int, phi_r0: float):
+        nodes, gauss_w = np.polynomial.legendre.leggauss(n)
+        height = spectrum.shape[0]
+        self.n, self.width = n, width
+        f = 0.5 * (nodes + 1.0)
+        gw = 0.5 * gauss_w
+        d_theta, d_phi = math.pi / (height - 1), 2.0 * math.pi / width
+        self.theta = ((np.arange(height - 1)[:, None] + f[None, :]) * d_theta).ravel()  # (H-1) n, cell-major
+        self.row_w = np.tile(d_theta * gw, height - 1) * np.sin(self.theta)
+        phi = (np.arange(width)[:, None] + 0.5 + f[None, :]) * d_phi - phi_r0  # (W, n)
+        # 1 - r . l = 2 sin^2((theta_r - theta)/2) + 2 sin(theta_r) sin(theta) sin^2(dphi/2): no cancellation
+        self.sin2_half_phi = (np.sin(0.5 * phi) ** 2).ravel()
+        self.col_w = np.tile(d_phi * gw, width)
+        frequency = np.arange(width // 2 + 1)
+        self.col_factor = (1.0 - f)[:, None] + f[:, None] * np.exp(-2j * math.pi * frequency / width)[None, :]
+        self.node_spectrum = ((1.0 - f)[None, :, None, None] * spectrum[:-1, None]
+                              + f[None, :, None, None] * spectrum[1:, None]).reshape(-1, *spectrum.shape[1:])
+
+    def correlate(self, c0: int, c1: int, theta_r: float, a2: float):
+        """(sum over cells c0..c1-1 of the hat-weighted lobe times the source, per output column's spectrum
+        (W/2+1, C); the weights' total), the lobe up to its constant a^2 / pi."""
+        if c1 <= c0:
+            return 0.0, 0.0
+        rows = slice(c0 * self.n, c1 * self.n)
+        theta = self.theta[rows]
+        a = 2.0 * np.sin(0.5 * (theta_r - theta)) ** 2
+        b = 2.0 * math.sin(theta_r) * np.sin(theta)
+        u = np.multiply.outer(b, self.sin2_half_phi)  # 1 - t
+        u += a[:, None]
+        den = u * (0.5 * (1.0 - a2))
+        den += a2  # (r . h)^2 (a^2 - 1) + 1 = a^2 + (1 - a^2) (1 - t) / 2
+        den *= den
+        k = np.subtract(1.0, u, out=u)
+        np.maximum(k, 0.0, out=k)  # t > 0 only
+        k /= den
+        k *= self.row_w[rows, None]
+        k *= self.col_w[None, :]
+        total = k.sum()
+        spectrum = np.fft.rfft(k.reshape(len(theta), self.width, self.n), axis=1)  # per phi node h
+        weights = np.einsum("rkh,hk->rk", spectrum, self.col_factor)
+        # out[q] = sum_i L[i] w[i - q]  ->  FFT: L_hat * conj(w_hat)
+        return np.einsum("rk,rkc->kc", np.conj(weights), self.node_spectrum[rows]), total
 
 
 @dataclass(frozen=True, eq=False)
@@ -270,7 +344,9 @@ def prefilter_bitmap(bitmap, alpha: float, *, size: tuple[int, int] | None = Non
     size : (H_out, W_out), optional
         Output texels (default :func:`prefiltered_size`); ``W`` must be a multiple of ``W_out``.
     sub_samples : int, optional
-        Gauss-Legendre points per texel side for the texel weights (default: 3 per lobe half width, at most 4).
+        Gauss-Legendre points per texel side for every texel's weight. Default: in the texel rows within
+        8 lobe half widths of r, 3 points a lobe half width (at most 8); elsewhere a spacing of pi / 128 at
+        most (the horizon kink; at most 4).
 
     Returns
     -------
@@ -296,44 +372,25 @@ def prefilter_bitmap(bitmap, alpha: float, *, size: tuple[int, int] | None = Non
     h_out, w_out = prefiltered_size(alpha, height, width) if size is None else (int(size[0]), int(size[1]))
     if h_out < 2 or w_out < 1 or width % w_out:
         raise ValueError(f"output size ({h_out}, {w_out}) must have >= 2 rows and columns dividing {width}")
-    n = _sub_samples(alpha, height) if sub_samples is None else int(sub_samples)
-    nodes, gauss_w = np.polynomial.legendre.leggauss(n)
-    f = 0.5 * (nodes + 1.0)  # nodes in [0, 1]
-    gw = 0.5 * gauss_w
+    far, near = _sub_samples(alpha, height) if sub_samples is None else (int(sub_samples),) * 2
     d_theta = math.pi / (height - 1)
-    d_phi = 2.0 * math.pi / width
-    # fine theta points: cell c (rows c, c+1), node g; weight dtheta w_g sin(theta)
-    theta = (np.arange(height - 1)[:, None] + f[None, :]) * d_theta  # (H-1, n)
-    row_w = (d_theta * gw)[None, :] * np.sin(theta)
-    cos_t, sin_t = np.cos(theta).ravel(), np.sin(theta).ravel()
-    # fine phi points relative to the first output column phi_r0 = pi / W_out; cell c' spans columns c', c'+1
-    phi_r0 = math.pi / w_out
-    phi = (np.arange(width)[:, None] + 0.5 + f[None, :]) * d_phi - phi_r0  # (W, n)
-    cos_p = np.cos(phi).ravel()
-    col_w = d_phi * gw  # (n,)
+    phi_r0 = math.pi / w_out  # the first output column; the FFT gives the others at the source's spacing
     spectrum = np.fft.rfft(b, axis=1)  # (H, W/2+1, C)
+    rules = {n: _CellRule(n, spectrum, width, phi_r0) for n in {far, near}}
+    near_window = NEAR_HALF_WIDTHS * ggx_lobe_half_width(alpha) + d_theta
     step = width // w_out
     out = np.empty((h_out, w_out, b.shape[2]))
     a2 = alpha * alpha
-    cells = np.arange(height - 1)
     for j, theta_r in enumerate(np.arange(h_out) * (math.pi / (h_out - 1))):
-        # only cells within pi/2 of theta_r can see the lobe (r . l <= cos(theta - theta_r))
-        inside = np.flatnonzero((cells + 1) * d_theta > theta_r - 0.5 * math.pi) if theta_r > 0.5 * math.pi else cells
-        inside = inside[inside * d_theta < theta_r + 0.5 * math.pi]
-        c0, c1 = int(inside[0]), int(inside[-1]) + 1  # cells c0..c1-1, rows c0..c1
-        ct, st = cos_t.reshape(height - 1, n)[c0:c1].ravel(), sin_t.reshape(height - 1, n)[c0:c1].ravel()
-        t = math.cos(theta_r) * ct[:, None] + math.sin(theta_r) * st[:, None] * cos_p[None, :]
-        den = 0.5 * (1.0 + t) * (a2 - 1.0) + 1.0
-        k = np.where(t > 0.0, t / (den * den), 0.0)  # K up to the constant a^2 / pi
-        k = k.reshape(c1 - c0, n, width, n) * row_w[c0:c1, :, None, None] * col_w[None, None, None, :]
-        # bilinear hats: node g of cell c gives (1 - f_g) to row c and f_g to row c + 1 (columns alike, periodic)
-        rows = np.zeros((c1 - c0 + 1, width, n))
-        rows[:-1] += np.einsum("cgwh,g->cwh", k, 1.0 - f)
-        rows[1:] += np.einsum("cgwh,g->cwh", k, f)
-        weights = rows @ (1.0 - f) + np.roll(rows @ f, 1, axis=1)  # column i: cell i's lo and cell i-1's hi
-        total = weights.sum()
-        # out[q] = sum_i L[i] weights[i - q]  ->  FFT: L_hat * conj(weights_hat)
-        correlation = np.einsum("jk,jkc->kc", np.conj(np.fft.rfft(weights, axis=1)), spectrum[c0:c1 + 1])
+        # only cells within pi/2 of theta_r reach r's hemisphere (r . l <= cos(theta - theta_r))
+        c0 = max(0, math.floor((theta_r - 0.5 * math.pi) / d_theta))
+        c1 = min(height - 1, math.ceil((theta_r + 0.5 * math.pi) / d_theta))
+        n0 = min(max(c0, math.floor((theta_r - near_window) / d_theta)), c1)
+        n1 = max(min(c1, math.ceil((theta_r + near_window) / d_theta)), n0)
+        parts = [rules[far].correlate(c0, n0, theta_r, a2), rules[near].correlate(n0, n1, theta_r, a2),
+                 rules[far].correlate(n1, c1, theta_r, a2)]
+        correlation = sum(p[0] for p in parts)
+        total = sum(p[1] for p in parts)
         out[j] = np.fft.irfft(correlation, n=width, axis=0)[::step] / total
     return out
 
@@ -349,12 +406,14 @@ def prefilter_environment(env, alpha: float, *, size: tuple[int, int] | None = N
     alpha = 0 returns the bitmap itself (the mirror). Results are kept per
     (content hash, alpha, size, sub_samples), the last 16.
 
-    Accuracy (tests/test_glossy_shading.py measures it): the texel weights are
-    the exact bilinear-hat integrals up to the Gauss rule's error; against a
-    direct summation over 16 x 16 Gauss points per texel cell the map agrees
-    to float64 rounding where the lobe spans several texels. The lookup's
-    bilinear interpolation at 8 output texels per lobe half width adds the
-    error that the tests bound.
+    Accuracy, as tests/test_glossy_shading.py measures it against direct
+    summation of the lobe over 12-24 Gauss points a texel side: the texels
+    of the map (:func:`prefilter_bitmap` with its default points) agree to
+    within 1e-4 relative, on maps with a texel 200-300x the rest, for alpha
+    from 0.01 to 1. The lookup between texels is bilinear, as the engines'
+    is; at the default size (:func:`prefiltered_size`) it adds at most 0.3 %
+    of the map's largest value next to a 4 degree sun, which is the error
+    of the split-sum's lighting term as a whole.
     """
     alpha = _check_alpha(alpha)
     key = (env.content_hash(), alpha, size, sub_samples)
@@ -567,3 +626,51 @@ def shade_glossy(gbuffer: GBuffer, **kwargs) -> np.ndarray:
     """Glossy image (H, W, 3) float32 [W m^-2 sr^-1], zero outside ``gbuffer.mask``; arguments as
     :func:`glossy_radiance`."""
     return gbuffer.scatter(glossy_radiance(gbuffer, **kwargs))
+
+
+# --------------------------------------------------------------------------- benchmark inputs
+
+
+def benchmark_implementations(width: int = 1920, height: int = 1080, degree: int = 8, alpha: float = 0.3,
+                              *, environment=None, seed: int = 1) -> dict:
+    """Callables {name: f()} shading ``width x height`` random pixels, for paired timing (``bench.suite.time_paired``).
+
+    ``"diffuse"`` is today's Lambertian kernel (:func:`harness.sh.evaluate.shade_lambertian_dr`) on the same
+    normals and coefficients, the reference the glossy methods are timed against; the others are the keys
+    of :data:`GLOSSY_METHODS`. Each call traces, compiles on first use, evaluates with
+    :func:`harness.sh.evaluate.eval_wide` (which waits for the kernel), and keeps the result on the device.
+    Normals are uniform on the sphere, wo uniform on each normal's hemisphere, coefficients the projection
+    of ``environment`` (default the bundled ``city``) at ``degree``, its split-sum map prefiltered once here.
+    """
+    from ..envmap import load_environment
+    from ..projection.quadrature import project_latlong
+    from ..sh.evaluate import eval_wide, shade_lambertian_dr
+
+    m = backend.array_types()
+    rng = np.random.default_rng(seed)
+    n = width * height
+    normals = rng.normal(size=(n, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    outgoing = rng.normal(size=(n, 3))
+    outgoing /= np.linalg.norm(outgoing, axis=1, keepdims=True)
+    outgoing *= np.sign(np.einsum("nk,nk->n", normals, outgoing))[:, None]
+    normals_dr, outgoing_dr = _as_array3f(m, normals), _as_array3f(m, outgoing)
+    albedo_dr = _as_array3f(m, np.ones((n, 3), np.float32))
+    env = load_environment("city") if environment is None else environment
+    coefficients = project_latlong(env.bitmap, degree, env.to_world)
+    prefiltered = prefilter_environment(env, alpha)
+
+    def glossy(method):
+        def run():
+            out = shade_glossy_dr(normals_dr, outgoing_dr, method=method, alpha=alpha, coefficients=coefficients,
+                                  prefiltered=prefiltered)
+            eval_wide(out.x, out.y, out.z)
+            return out
+        return run
+
+    def diffuse():
+        out = shade_lambertian_dr(normals_dr, coefficients, albedo_dr)
+        eval_wide(out.x, out.y, out.z)
+        return out
+
+    return {"diffuse": diffuse, **{name: glossy(name) for name in GLOSSY_METHODS}}
