@@ -173,3 +173,80 @@ def test_height_correlated_table_fails_against_mitsuba(variant):
     exact = float(directional_albedo(mu, alpha, shadowing="height-correlated"))
     assert (exact - mean) / se > 20 and (lookup - mean) / se > 20
     assert abs(float(dfg_table().albedo(mu, alpha)) - float(directional_albedo(mu, alpha))) < 1e-3
+
+
+# --------------------------------------------------------------------------- white furnace
+
+
+def furnace(material: str, *, seeds: int, spp: int = 128, resolution: int = 32):
+    """K = 2 seeds independent Mitsuba images (K, H, W) of the sphere under L = 1, and its G-buffer.
+
+    Rendered by the project's ground-truth renderer (two halves a seed, each an independent image).
+    """
+    from harness.envmap import synthetic
+    from harness.render import build_gbuffer
+    from harness.render.groundtruth import GroundTruthSettings, render_ground_truth
+    from harness.scene import build_assets, load_scene
+
+    assets = build_assets(load_scene("sphere").with_resolution(resolution).with_material(material))
+    env = synthetic.constant(1.0, height=16)
+    images, masks = [], []
+    for seed in range(seeds):
+        gt = render_ground_truth(assets, env, GroundTruthSettings(spp=spp, seed=seed, variant="llvm_ad_rgb"),
+                                 cache=False)
+        images.append(gt.half_images[..., 0])
+        masks.append(gt.mask)
+    gbuffer = build_gbuffer(assets, subpixel=8)
+    return np.concatenate(images).astype(np.float64), np.all(masks, axis=0) & gbuffer.mask, gbuffer
+
+
+def expected_furnace_image(gbuffer, alpha: float, shadowing: str = "separable") -> np.ndarray:
+    """The box filter's pixel mean of A(n.wo, alpha) over 8 x 8 sub-pixel camera rays (H, W).
+
+    A on a dense mu grid (1000 points: linear interpolation error below 1e-6 on mu > 0.01), then
+    interpolated at each sub-sample's n.wo.
+    """
+    mu = np.clip((gbuffer.normals * gbuffer.outgoing_directions()).sum(axis=-1), 1e-3, 1.0)
+    grid = np.linspace(1e-3, 1.0, 1000)
+    albedo = np.interp(mu, grid, directional_albedo(grid, alpha, shadowing=shadowing))
+    return gbuffer.scatter(albedo.mean(axis=1)[:, None])[..., 0]
+
+
+def furnace_statistics(images, mask, expected):
+    """Per-pixel Student t of the image mean against ``expected`` and the whole image's z."""
+    k = images.shape[0]
+    mean = images.mean(axis=0)[mask]
+    se = np.sqrt(images.var(axis=0, ddof=1)[mask] / k)
+    d = mean - expected[mask]
+    return d / se, float(d.sum() / np.sqrt((se * se).sum()))
+
+
+@pytest.mark.parametrize("alpha", [0.3, 0.5, pytest.param(0.1, marks=pytest.mark.slow),
+                                   pytest.param(1.0, marks=pytest.mark.slow)])
+def test_white_furnace_of_mitsuba_is_the_albedo(variant, alpha, tmp_path):
+    """Mitsuba's ggx sphere under L = 1 is A(n.v) in every covered pixel (Mitsuba's G), per pixel and overall."""
+    seeds = 8
+    images, mask, gbuffer = furnace(f"ggx:{alpha}", seeds=seeds)
+    expected = expected_furnace_image(gbuffer, alpha)
+    t, z = furnace_statistics(images, mask, expected)
+    pixels = int(mask.sum())
+    assert pixels > 400
+    # per pixel: Student t with 2 seeds - 1 degrees of freedom, Sidak-corrected over the pixels
+    t_limit = stats.t.isf(0.5 * (1.0 - (1.0 - FAMILY_ALPHA) ** (1.0 / pixels)), 2 * seeds - 1)
+    if np.abs(t).max() >= t_limit or abs(z) >= sidak_k(1):
+        error = np.zeros(mask.shape)
+        error[mask] = t
+        np.save(tmp_path / "furnace_t.npy", error)  # where a person can look at it
+    assert np.abs(t).max() < t_limit, (np.abs(t).max(), t_limit)
+    assert abs(z) < sidak_k(1), z  # measured z: -0.87 (alpha 0.5), -0.08 (alpha 0.1)
+    if alpha >= 0.3:
+        # the gate's mutation: Filament's height-correlated G is far off Mitsuba's image
+        # (measured z -115 at alpha 0.5; at alpha 0.1 the two differ too little to see: z -0.9)
+        _, z_hc = furnace_statistics(images, mask, expected_furnace_image(gbuffer, alpha, "height-correlated"))
+        assert z_hc < -20
+
+
+def test_white_furnace_of_the_mirror_is_one(variant):
+    """``mirror`` (F = 1) under L = 1 returns exactly 1 wherever the pixel is covered: no noise at all."""
+    images, mask, _ = furnace("mirror", seeds=1, spp=16)
+    np.testing.assert_allclose(images[:, mask], 1.0, rtol=0, atol=1e-5)

@@ -132,3 +132,89 @@ def test_roughness_conventions():
     assert math.isclose(roughness_from_alpha(0.09), 0.3)
     with pytest.raises(ValueError, match="convention must be one of"):
         alpha_from_roughness(0.5, convention="unity")
+
+
+# --------------------------------------------------------------------------- wiring: scenes and render
+
+
+def test_scene_material_key(tmp_path):
+    from harness.scene.spec import load_scene, parse_scene
+
+    assert load_scene("sphere").material == parse_material("diffuse")
+    data = {"mesh": {"type": "sphere"}, "material": "roughness:0.5"}
+    assert parse_scene(data).material == Material("ggx:0.25", "ggx", 0.25)
+    with pytest.raises(UserError, match=r"scene file x.toml: material: expected 'ggx:ALPHA' .* got 'ggx:3'"):
+        parse_scene({"mesh": {"type": "sphere"}, "material": "ggx:3"}, source="x.toml")
+    with pytest.raises(UserError, match="scene file x.toml: material must be a string, got 0.1"):
+        parse_scene({"mesh": {"type": "sphere"}, "material": 0.1}, source="x.toml")
+    assert load_scene("sphere").with_material("mirror").material.kind == "mirror"
+
+
+def test_diffuse_fingerprint_is_unchanged_and_glossy_ones_differ():
+    from harness.scene import build_assets, load_scene
+
+    spec = load_scene("sphere").with_resolution(16)
+    diffuse = build_assets(spec).fingerprint()
+    # the four keys every ground truth cached before materials was keyed by, and nothing else
+    assert sorted(diffuse) == ["albedo_hash", "camera", "geometry", "geometry_hash"]
+    hashes = {build_assets(spec.with_material(m)).fingerprint_hash()
+              for m in ("diffuse", "ggx:0.1", "ggx:0.2", "mirror", "plastic:0.1")}
+    assert len(hashes) == 5
+    assert build_assets(spec.with_material("ggx:0.1")).fingerprint()["material"] == "ggx:0.1"
+
+
+def test_mitsuba_scene_uses_the_material(variant):
+    import mitsuba as mi
+
+    from harness.scene import build_assets, load_scene
+    from harness.scene.build import mitsuba_scene
+
+    for text, cls in (("diffuse", "SmoothDiffuse"), ("ggx:0.2", "RoughConductor"), ("mirror", "SmoothConductor"),
+                      ("plastic:0.2", "RoughPlastic")):
+        scene = mitsuba_scene(build_assets(load_scene("sphere").with_resolution(8).with_material(text)))
+        assert cls in str(scene.shapes()[0].bsdf()), text
+    mesh = mitsuba_scene(build_assets(load_scene("cube").with_resolution(8).with_material("ggx:0.3")))
+    assert "RoughConductor" in str(mesh.shapes()[0].bsdf())
+    assert isinstance(mesh, mi.Scene)
+
+
+def _render(tmp_path, *extra, out="out"):
+    from harness.cli import main
+
+    argv = ["render", "--scene", "sphere", "--envmap", "city", "--degree", "4", "--resolution", "24",
+            "--spp", "32", "--cache-dir", str(tmp_path / "cache"), "-o", str(tmp_path / out), *extra]
+    return main(argv)
+
+
+def test_render_glossy_material(tmp_path, variant, capsys):
+    import json
+
+    assert _render(tmp_path, "--material", "roughness:0.5", "--glossy-method", "zonal-filament") == 0
+    doc = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert doc["parameters"]["material"] == "ggx:0.25" and doc["parameters"]["glossy_method"] == "zonal-filament"
+    assert (tmp_path / "out" / "sh.exr").is_file() and doc["rel_rmse"] > 0
+    assert "ggx:0.25 zonal-filament" in capsys.readouterr().out
+    assert _render(tmp_path, out="diffuse") == 0
+    diffuse = json.loads((tmp_path / "diffuse" / "metrics.json").read_text())
+    assert diffuse["parameters"]["material"] == "diffuse"
+    assert diffuse["provenance"]["gt_cache_key"] != doc["provenance"]["gt_cache_key"]
+
+
+def test_render_plastic_writes_the_ground_truth_only(tmp_path, variant, capsys):
+    import json
+
+    assert _render(tmp_path, "--material", "plastic:0.2") == 0
+    out = tmp_path / "out"
+    assert sorted(p.name for p in out.iterdir()) == ["beauty.png", "gt.exr", "gt.png", "metrics.json"]
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["compared"] is False and "plastic:0.2 has no SH shading" in doc["reason"]
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "wrote the Mitsuba ground truth only" in err
+
+
+def test_render_bad_material_is_a_one_line_error(tmp_path, capsys):
+    assert _render(tmp_path, "--material", "glass") == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--material: expected a material" in err
+    assert _render(tmp_path, "--material", "ggx:0.2", "--glossy-method", "phong") == 2
+    assert "--glossy-method must be one of" in capsys.readouterr().err

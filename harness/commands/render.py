@@ -1,5 +1,10 @@
 """``shbench render``: one scene under one envmap, path-traced truth versus SH.
 
+A glossy material (``--material``, or the scene's ``material``) is shaded by
+:mod:`harness.render.glossy_shading` (``--glossy-method``) where it models the
+material (the white GGX conductor and the mirror); for others (``plastic``)
+only the ground truth is written, and a one-line note says why.
+
 Writes into the output folder: ``gt.exr`` (RGBA, alpha = coverage),
 ``sh.exr`` (RGBA, alpha = G-buffer mask), ``error.exr`` (SH - GT on the
 compared pixels), ``gt.png`` / ``sh.png`` / ``error.png`` previews,
@@ -33,6 +38,11 @@ def add_parser(sub):
     p.add_argument("--envmap", required=True, metavar="NAME|FILE",
                    help="bundled envmap (see `shbench envmaps`), file, cube:FILE or synthetic:NAME")
     p.add_argument("--degree", "-L", type=int, required=True, help="SH degree l_max >= 0")
+    p.add_argument("--material", default=None, metavar="TEXT",
+                   help="surface material, overriding the scene's: diffuse, ggx:ALPHA (Mitsuba's alpha), "
+                        "roughness:R (= ggx:R^2), mirror, plastic:ALPHA (default: the scene's, diffuse)")
+    p.add_argument("--glossy-method", default="zonal", metavar="NAME",
+                   help="shading of a ggx or mirror material: " + _glossy_choices() + " (default: zonal)")
     p.add_argument("--method", choices=METHODS, default="quadrature",
                    help="SH projection: exact quadrature (default) or Monte Carlo")
     p.add_argument("--sampler", choices=SAMPLERS, default="uniform", help="MC projection sampler (default: uniform)")
@@ -70,6 +80,32 @@ def add_parser(sub):
     return p
 
 
+def _glossy_choices() -> str:
+    try:
+        from ..render.glossy_shading import GLOSSY_METHODS
+    except ImportError:  # pragma: no cover - the glossy shading module is optional
+        return "none available"
+    return ", ".join(GLOSSY_METHODS)
+
+
+#: material kinds the glossy shading models (a white GGX lobe; the mirror is its alpha = 0)
+GLOSSY_SHADED_KINDS = ("ggx", "mirror")
+
+
+def glossy_shading_reason(material) -> str | None:
+    """Why ``material`` has no SH shading to compare with the ground truth, or None if it has one."""
+    if not material.is_glossy:
+        return None
+    if material.kind not in GLOSSY_SHADED_KINDS:
+        return (f"material {material.name} has no SH shading yet (modelled: diffuse, "
+                f"{', '.join(GLOSSY_SHADED_KINDS)}); wrote the Mitsuba ground truth only")
+    import importlib.util
+
+    if importlib.util.find_spec("harness.render.glossy_shading") is None:  # pragma: no cover - optional module
+        return f"material {material.name}: glossy SH shading is not available; wrote the Mitsuba ground truth only"
+    return None
+
+
 def _validate(args) -> None:
     from ..errors import InputValueError
 
@@ -80,14 +116,19 @@ def _validate(args) -> None:
     if not all(map(math.isfinite, list(args.axis) + [args.rotate])) or not any(args.axis):
         raise InputValueError(f"--axis must be a finite non-zero vector and --rotate a finite angle, got "
                               f"--axis {' '.join(map(str, args.axis))} --rotate {args.rotate}")
+    try:
+        from ..render.glossy_shading import GLOSSY_METHODS
+    except ImportError:  # pragma: no cover
+        GLOSSY_METHODS = {}
+    if GLOSSY_METHODS and args.glossy_method not in GLOSSY_METHODS:
+        raise InputValueError(f"--glossy-method must be one of {', '.join(GLOSSY_METHODS)}, "
+                              f"got {args.glossy_method!r}")
 
 
 def run(args) -> int:
-    import drjit as dr
-    import mitsuba as mi
     import numpy as np
 
-    from .. import __version__, backend
+    from .. import backend
     from ..envmap import load_environment
     from ..io_utils import write_json_atomic
     from ..metrics import compare_to_ground_truth, error_maps, format_error
@@ -96,12 +137,16 @@ def run(args) -> int:
                           build_gbuffer, render_ground_truth, shade_sh)
     from ..render.output import (error_limit, heat_map_rgb, preview, signed_relative_error, write_exr,
                                  write_png, write_side_by_side)
+    from ..materials import parse_material
     from ..scene import build_assets, load_scene
 
     _validate(args)
     timings = {}
     t_start = time.perf_counter()
     spec = load_scene(args.scene)
+    if args.material is not None:
+        spec = spec.with_material(parse_material(args.material, source="--material"))
+    material = spec.material
     if args.resolution is not None:
         spec = spec.with_resolution(args.resolution)
     settings = GroundTruthSettings(spp=args.spp, sampler=args.gt_sampler, seed=args.gt_seed,
@@ -109,6 +154,8 @@ def run(args) -> int:
     variant = backend.use_variant(args.variant)
     env = spec.light(load_environment(args.envmap, sanitize=args.sanitize))
     tag = f"-rot{args.rotate:g}" if args.rotate else ""
+    if material.is_glossy:
+        tag += "-" + material.name.replace(":", "")
     out = Path(args.output) if args.output else Path("reports") / "render" / f"{spec.name}-{env.name}-L{args.degree}{tag}"
 
     t = time.perf_counter()
@@ -133,11 +180,40 @@ def run(args) -> int:
     timings["gt_seconds"] = gt.load_seconds
     timings["gt_render_seconds"] = gt.render_seconds
 
+    parameters = {
+        "scene": spec.name,
+        "scene_source": spec.source,
+        "material": material.name,
+        "envmap": env.name,
+        "envmap_source": env.source,
+        "environment_rotation": {"axis": list(spec.environment_rotation_axis),
+                                 "degrees": spec.environment_rotation_degrees},
+        "rotate": {"axis": list(args.axis), "degrees": args.rotate, "by": "rotate_coefficients"},
+        "degree": coefficients.degree,
+        "method": coefficients.method,
+        "sampler": coefficients.sampler,
+        "samples": coefficients.n_samples,
+        "seed": coefficients.seed,
+        "resolution": [spec.camera.width, spec.camera.height],
+        "subpixel": args.subpixel,
+        "gt": dict(asdict(settings), variant=gt.variant, half_spp_used=list(gt.half_spp_used)),
+    }
+    reason = glossy_shading_reason(material)
+    if reason is not None:
+        return _ground_truth_only(out, gt, env, assets, parameters, reason, cache, variant, timings, t_start)
+
     t = time.perf_counter()
     gbuffer = build_gbuffer(assets, subpixel=args.subpixel)
     timings["gbuffer_seconds"] = time.perf_counter() - t
     t = time.perf_counter()
-    sh = shade_sh(gbuffer, coefficients)
+    if material.is_glossy:
+        from ..render.glossy_shading import shade_glossy
+
+        parameters["glossy_method"] = args.glossy_method
+        sh = shade_glossy(gbuffer, method=args.glossy_method, alpha=material.alpha or 0.0,
+                          coefficients=coefficients, environment=env)
+    else:
+        sh = shade_sh(gbuffer, coefficients)
     timings["shading_seconds"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -156,7 +232,10 @@ def run(args) -> int:
     write_png(out / "sh.png", preview(sh, exposure))
     rel = signed_relative_error(gt.image, sh, mask)
     write_png(out / "error.png", heat_map_rgb(rel, error_limit(rel)))
-    title = (f"{spec.name} / {env.name}, SH degree {args.degree} ({args.method}): rel. RMSE "
+    shading = f"SH degree {args.degree} ({args.method})"
+    if material.is_glossy:
+        shading = f"{material.name}, {args.glossy_method}, {shading}"
+    title = (f"{spec.name} / {env.name}, {shading}: rel. RMSE "
              f"{format_error(metrics.rel_rmse)} (debiased {shown}, GT noise "
              f"{format_error(metrics.gt_noise_rel_rmse)}), SSIM {metrics.ssim:.4f}, FLIP {metrics.flip:.4f}")
     write_side_by_side(out / "side_by_side.png", gt.image, sh, mask, exposure, title=title)
@@ -167,24 +246,27 @@ def run(args) -> int:
 
     doc = {"schema": SCHEMA}
     doc.update(metrics.to_dict())
-    doc["parameters"] = {
-        "scene": spec.name,
-        "scene_source": spec.source,
-        "envmap": env.name,
-        "envmap_source": env.source,
-        "environment_rotation": {"axis": list(spec.environment_rotation_axis),
-                                 "degrees": spec.environment_rotation_degrees},
-        "rotate": {"axis": list(args.axis), "degrees": args.rotate, "by": "rotate_coefficients"},
-        "degree": coefficients.degree,
-        "method": coefficients.method,
-        "sampler": coefficients.sampler,
-        "samples": coefficients.n_samples,
-        "seed": coefficients.seed,
-        "resolution": [spec.camera.width, spec.camera.height],
-        "subpixel": args.subpixel,
-        "gt": dict(asdict(settings), variant=gt.variant, half_spp_used=list(gt.half_spp_used)),
-    }
-    doc["provenance"] = {
+    doc["parameters"] = parameters
+    doc["provenance"] = _provenance(env, gt, cache, variant, timings)
+    write_json_atomic(out / "metrics.json", doc)
+    label = f"{spec.name} / {env.name}" + (f" / {material.name} {args.glossy_method}" if material.is_glossy else "")
+    print(f"{label} degree {coefficients.degree}: rel_rmse {format_error(metrics.rel_rmse)}, "
+          f"debiased {shown}{'' if metrics.resolved else ' (not resolved: 95 % upper bound)'} "
+          f"(GT noise floor {format_error(metrics.gt_noise_rel_rmse)}), "
+          f"PSNR {metrics.psnr:.2f} dB, SSIM {metrics.ssim:.4f}, FLIP {metrics.flip:.4f}; "
+          f"GT {'from cache' if gt.cache_hit else f'rendered in {gt.render_seconds:.1f} s'}")
+    print(f"wrote {out}/")
+    return 0
+
+
+def _provenance(env, gt, cache, variant, timings) -> dict:
+    import drjit as dr
+    import mitsuba as mi
+    import numpy as np
+
+    from .. import __version__
+
+    return {
         "shbench": __version__,
         "mitsuba": mi.__version__,
         "drjit": dr.__version__,
@@ -199,11 +281,28 @@ def run(args) -> int:
         "timings": timings,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
+
+
+def _ground_truth_only(out, gt, env, assets, parameters, reason, cache, variant, timings, t_start) -> int:
+    """Write the ground truth of a material no shading models (gt.exr, gt.png, beauty.png, metrics.json)."""
+    import sys
+
+    import numpy as np
+
+    from ..io_utils import write_json_atomic
+    from ..render import beauty_ground_truth, build_gbuffer
+    from ..render.output import preview, write_exr, write_png
+
+    image = gt.image[gt.mask]
+    exposure = 0.5 / max(float(np.median(image.mean(axis=-1))), 1e-12) if image.size else 1.0
+    write_exr(out / "gt.exr", np.concatenate([gt.image, gt.alpha[..., None]], axis=-1))
+    write_png(out / "gt.png", preview(gt.image, exposure))
+    write_png(out / "beauty.png", preview(beauty_ground_truth(gt, build_gbuffer(assets), env), exposure))
+    timings["total_seconds"] = time.perf_counter() - t_start
+    doc = {"schema": SCHEMA, "compared": False, "reason": reason,
+           "gt_noise_rel_rmse": float(gt.noise_floor),
+           "parameters": parameters, "provenance": _provenance(env, gt, cache, variant, timings)}
     write_json_atomic(out / "metrics.json", doc)
-    print(f"{spec.name} / {env.name} degree {coefficients.degree}: rel_rmse {format_error(metrics.rel_rmse)}, "
-          f"debiased {shown}{'' if metrics.resolved else ' (not resolved: 95 % upper bound)'} "
-          f"(GT noise floor {format_error(metrics.gt_noise_rel_rmse)}), "
-          f"PSNR {metrics.psnr:.2f} dB, SSIM {metrics.ssim:.4f}, FLIP {metrics.flip:.4f}; "
-          f"GT {'from cache' if gt.cache_hit else f'rendered in {gt.render_seconds:.1f} s'}")
+    print(f"shbench render: {reason}", file=sys.stderr)
     print(f"wrote {out}/")
     return 0

@@ -44,16 +44,30 @@ class SceneAssets:
     albedo: albedo_mod.Albedo
 
     def fingerprint(self) -> dict:
-        """JSON-able description of every input that changes the rendered pixels."""
-        return {
+        """JSON-able description of every input that changes the rendered pixels.
+
+        The material is named only when it is not ``diffuse``, so the
+        fingerprints (and the ground-truth cache keys) of the diffuse scenes
+        made before materials existed stay what they were.
+        """
+        fingerprint = {
             "geometry": type(self.geometry).__name__,
             "geometry_hash": self.geometry.content_hash(),
             "albedo_hash": self.albedo.content_hash(),
             "camera": asdict(self.spec.camera),
         }
+        if self.spec.material.is_glossy:
+            fingerprint["material"] = self.spec.material.name
+            fingerprint["bsdf"] = _describe_bsdf(self.spec.material.mitsuba_bsdf({"type": "albedo"}))
+        return fingerprint
 
     def fingerprint_hash(self) -> str:
         return hashlib.sha256(json.dumps(self.fingerprint(), sort_keys=True).encode()).hexdigest()
+
+
+def _describe_bsdf(bsdf: dict) -> dict:
+    """The material's BSDF dict with its parameters only (JSON-able; the albedo is hashed apart)."""
+    return {k: (_describe_bsdf(v) if isinstance(v, dict) else v) for k, v in bsdf.items()}
 
 
 def _affine(rotation: np.ndarray, translation, scale: float) -> np.ndarray:
@@ -111,11 +125,16 @@ def environment_to_world(env) -> np.ndarray:
 
 
 def mitsuba_shape(assets: SceneAssets):
-    """The scene's shape as a Mitsuba dict (analytic sphere) or ``mi.Mesh``."""
+    """The scene's shape as a Mitsuba dict (analytic sphere) or ``mi.Mesh``.
+
+    Its BSDF is the scene's material (:meth:`harness.materials.Material.mitsuba_bsdf`)
+    with the albedo's texture; ``diffuse`` gives the ``diffuse`` BSDF every
+    scene had before materials.
+    """
     import drjit as dr
     import mitsuba as mi
 
-    bsdf = {"type": "diffuse", "reflectance": assets.albedo.mitsuba_dict()}
+    bsdf = assets.spec.material.mitsuba_bsdf(assets.albedo.mitsuba_dict())
     g = assets.geometry
     if isinstance(g, AnalyticSphere):
         return {"type": "sphere", "to_world": mi.ScalarTransform4f(g.to_world), "bsdf": bsdf}

@@ -1,10 +1,11 @@
 """Scene specifications: small TOML files, validated into frozen dataclasses.
 
-A scene file names a mesh, a diffuse albedo, a camera and the rotation of the
-environment map. Example (``scenes/sphere.toml``)::
+A scene file names a mesh, a material, a diffuse albedo, a camera and the
+rotation of the environment map. Example (``scenes/sphere.toml``)::
 
     name = "sphere"
     description = "Mitsuba's analytic sphere"
+    material = "diffuse"       # default; or "ggx:ALPHA", "roughness:R", "mirror", "plastic:ALPHA"
 
     [mesh]
     type = "sphere"            # analytic; or uv-sphere, cube, torus, torus-knot, blob, file
@@ -29,7 +30,9 @@ Mesh entries common to every type: ``translate`` (3,), ``rotate_axis`` (3,),
 ``rotate_degrees``, ``scale`` (uniform). Paths (``mesh.path``,
 ``albedo.path``) are relative to the scene file. A ``file`` mesh may say
 ``open = true``: the surface is meant to be open (not watertight), so loading
-it does not warn.
+it does not warn. ``material`` is one string of :mod:`harness.materials`
+(:func:`~harness.materials.parse_material`); the white conductors (``ggx``,
+``mirror``) ignore the albedo, ``plastic`` puts its coat over it.
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ import numpy as np
 from ..conventions import rotation_matrix
 from ..data import data_dir
 from ..errors import UserError
+from ..materials import DIFFUSE, Material, parse_material
 
 SCENES_DIR = data_dir("scenes")
 
@@ -131,6 +135,8 @@ class SceneSpec:
 
     ``environment_rotation`` (axis, degrees) rotates the environment map into
     the world (composed on the left of the Environment's own ``to_world``).
+    ``material`` is the surface's :class:`~harness.materials.Material`
+    (default ``diffuse``, what every scene was before materials).
     """
 
     name: str
@@ -141,6 +147,7 @@ class SceneSpec:
     environment_rotation_degrees: float = 0.0
     description: str = ""
     source: str = ""
+    material: Material = DIFFUSE
 
     @property
     def environment_rotation(self) -> np.ndarray:
@@ -154,6 +161,10 @@ class SceneSpec:
             height = max(1, round(width * self.camera.height / self.camera.width))
         height = _check_resolution(height, "resolution")
         return replace(self, camera=replace(self.camera, width=width, height=height))
+
+    def with_material(self, material) -> "SceneSpec":
+        """Same scene with another material (a :class:`Material` or its text, e.g. ``"ggx:0.1"``)."""
+        return replace(self, material=parse_material(material))
 
     def with_environment_rotation(self, axis, degrees: float) -> "SceneSpec":
         return replace(self, environment_rotation_axis=tuple(float(a) for a in axis),
@@ -210,9 +221,10 @@ def parse_scene(data: dict, *, source: str = "<dict>", base_dir: Path | str = ".
         Naming the file, the table and key, what was expected and what came.
     """
     v = _Validator(source, Path(base_dir))
-    v.known(data, "", ("name", "description", "mesh", "albedo", "camera", "environment"))
+    v.known(data, "", ("name", "description", "material", "mesh", "albedo", "camera", "environment"))
     name = v.string(data, "", "name", default_name)
     description = v.string(data, "", "description", "")
+    material = parse_material(v.string(data, "", "material", "diffuse"), source=f"scene file {source}: material")
     mesh = _parse_mesh(v, v.table(data, "mesh", required=True))
     albedo = _parse_albedo(v, v.table(data, "albedo"))
     camera = _parse_camera(v, v.table(data, "camera"))
@@ -223,7 +235,7 @@ def parse_scene(data: dict, *, source: str = "<dict>", base_dir: Path | str = ".
     if albedo.type == "pokeball" and mesh.type not in ("sphere", "uv-sphere"):
         raise v.error("albedo", "type", "'pokeball' needs the sphere texture layout", albedo.type,
                       "use mesh type 'sphere' or 'uv-sphere'")
-    return SceneSpec(name, mesh, albedo, camera, axis, degrees, description, source)
+    return SceneSpec(name, mesh, albedo, camera, axis, degrees, description, source, material)
 
 
 def _parse_mesh(v: "_Validator", t: dict) -> MeshSpec:
