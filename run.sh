@@ -3,6 +3,7 @@
 #   bash run.sh main   - set up, then run the default sweep (report in reports/latest/)
 #   bash run.sh test   - set up, then run the test suite
 #   bash run.sh setup  - set up only (.venv with shbench installed, libLLVM >= 17)
+#   bash run.sh docs   - set up, install the docs extra, build the documentation (docs/_build/html)
 # Works on a fresh Debian machine with only Python >= 3.11: installs libllvm19
 # through apt-get when run as root, otherwise says what to install.
 set -euo pipefail
@@ -84,9 +85,25 @@ setup_chromium() {
 
 setup() { setup_llvm; setup_python; setup_node; }
 
+build_docs() {
+    # Sphinx (furo, numpydoc, MyST, sphinx-gallery: the docs extra) into docs/_build/html, offline,
+    # warnings as errors; the gallery's examples run during the build.
+    local stamp="$VENV/.shbench-docs-installed"
+    if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+        echo "run.sh: installing the docs extra into $VENV (log: $VENV/pip-docs.log)" >&2
+        "$VENV/bin/python" -m pip install -q -e ".[docs]" > "$VENV/pip-docs.log" 2>&1 || {
+            tail -n 30 "$VENV/pip-docs.log" >&2
+            echo "run.sh: error: pip install of the docs extra failed (full log: $VENV/pip-docs.log)" >&2; exit 1; }
+        touch "$stamp"
+    fi
+    rm -rf docs/_build docs/auto_examples docs/sg_execution_times.rst
+    MPLBACKEND=Agg "$VENV/bin/python" -m sphinx -W --keep-going -b html docs docs/_build/html "$@"
+}
+
 case "${1:-}" in
     setup) setup ;;
     main)  setup; shift; exec "$VENV/bin/shbench" sweep -o reports/latest "$@" ;;
     test)  setup; setup_chromium; shift; exec "$VENV/bin/python" -m pytest "$@" ;;
-    *) echo "usage: bash run.sh {main|test|setup} [extra arguments]" >&2; exit 2 ;;
+    docs)  setup; shift; build_docs "$@" ;;
+    *) echo "usage: bash run.sh {main|test|docs|setup} [extra arguments]" >&2; exit 2 ;;
 esac
