@@ -15,7 +15,7 @@ from scipy import integrate, special
 from harness.materials.lobes import (bakinglab_fit, ggx_lobe, ggx_zonal_coefficients, legendre_table,
                                      phong_zonal_coefficients)
 
-QUAD_TOLERANCE = 1e-9  # quad's own requested accuracy is 1e-12; the Lambda_l are ratios of O(1) integrals
+QUAD_TOLERANCE = 1e-12  # quad asked for 1e-12 relative; measured agreement 5e-15 (GGX, l <= 16) and 1e-15 (Phong)
 ALPHAS = (0.05, 0.1, 0.3, 0.5, 0.7, 1.0)
 
 

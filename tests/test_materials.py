@@ -43,6 +43,13 @@ def test_roughness_alias_is_ggx_of_the_square():
         assert m == parse_material(f"ggx:{r * r!r}")
 
 
+def test_material_checks_its_fields():
+    with pytest.raises(ValueError, match=r"alpha must be None or a number in \(0, 1\]"):
+        Material("ggx:2", "ggx", 2.0)
+    with pytest.raises(TypeError, match="must be strings"):
+        Material("ggx", None)
+
+
 def test_is_glossy():
     assert not parse_material("diffuse").is_glossy
     assert all(parse_material(t).is_glossy for t in ("ggx:0.1", "mirror", "plastic:0.3", "roughness:0.5"))

@@ -68,6 +68,12 @@ class Material:
     kind: str
     alpha: float | None = None
 
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not isinstance(self.kind, str):
+            raise TypeError(f"Material name and kind must be strings, got {self.name!r}, {self.kind!r}")
+        if self.alpha is not None and not (isinstance(self.alpha, (int, float)) and 0.0 < self.alpha <= 1.0):
+            raise ValueError(f"Material alpha must be None or a number in (0, 1], got {self.alpha!r}")
+
     @property
     def is_glossy(self) -> bool:
         """True unless Lambertian: the irradiance SH shading alone does not model it."""

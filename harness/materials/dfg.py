@@ -196,8 +196,10 @@ def directional_albedo(mu, alpha, *, shadowing: str = "separable", n_xi: int = X
 
     Examples
     --------
-    >>> round(float(directional_albedo(1.0, 1e-3)), 6)
+    >>> round(float(directional_albedo(1.0, 1e-3)), 5)  # nearly a mirror: A = 1 - 1.0e-6
     1.0
+    >>> directional_albedo([0.2, 1.0], 0.5).round(4).tolist()
+    [0.739, 0.6878]
     """
     scale, bias = scale_bias(mu, alpha, shadowing=shadowing, n_xi=n_xi, n_phi=n_phi)
     return scale + bias
