@@ -26,7 +26,7 @@ import numpy as np
 from ..conventions import degree_of, n_coefficients
 
 
-TRANSFER_KINDS = ("unshadowed", "shadowed", "interreflected")
+TRANSFER_KINDS = ("unshadowed", "shadowed", "interreflected", "glossy")
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,7 +39,7 @@ class Transfer:
         ``matrix[ch, p, i]``: radiance [W m^-2 sr^-1] of channel ch of pixel p
         per unit coefficient i (channel-major so each channel is one GEMM).
         World frame, the basis of :mod:`harness.conventions`.
-    kind : {"unshadowed", "shadowed", "interreflected"}
+    kind : {"unshadowed", "shadowed", "interreflected", "glossy"}
     difference : ndarray (3, M, K) float32 or None
         Monte Carlo transfers only: half the difference of two independent
         estimates A and B whose mean is ``matrix``; ``((A - B) . c / 2)^2`` is
