@@ -342,6 +342,21 @@ def test_split_sum_lookup_against_brute_force_on_a_sun(variant, rng, alpha):
     assert error < 5e-3, error
 
 
+@pytest.mark.parametrize("alpha", [0.1, 0.3, 1.0])
+def test_split_sum_and_zonal_agree_on_a_band_limited_map(variant, rng, alpha):
+    """Both filter with the same lobe: on a degree-6 map the zonal method at r is exact, so split-sum of the
+    map's 129 x 256 bitmap differs from it only by the bitmap's bilinear sampling of the smooth function and
+    the lookup's interpolation (measured 0.14 %, 0.06 %, 0.02 % of the largest value for alpha 0.1, 0.3, 1).
+    A lobe normalised differently on one side (Lambda_l of another kernel) would differ by far more."""
+    from harness.envmap.synthetic import band_limited
+
+    env, c = band_limited(6, seed=3, height=129)
+    n, wo = _geometry(rng, 400)
+    zonal = _shade(n, wo, method="zonal", alpha=alpha, coefficients=c)
+    split = _shade(n, wo, method="split-sum", alpha=alpha, prefiltered=gs.prefilter_environment(env, alpha))
+    assert np.abs(zonal - split).max() < 3e-3 * np.abs(zonal).max()
+
+
 # ------------------------------------------------------------------ kernel reuse
 
 
@@ -393,3 +408,8 @@ def test_gbuffer_outgoing_directions_and_shading(variant):
     per_sample = dfg_table().albedo(np.einsum("msk,msk->ms", gb.normals, wo), 0.3)
     np.testing.assert_allclose(image[gb.mask], per_sample.mean(axis=1)[:, None] * np.ones(3), rtol=1e-5)
     assert np.all(image[~gb.mask] == 0)
+    # a G-buffer without per-sub-sample rays falls back to the pixel-centre view direction
+    import dataclasses
+
+    bare = dataclasses.replace(gb, sample_directions=None, _device={})
+    np.testing.assert_array_equal(bare.outgoing_directions(), np.broadcast_to(centre[:, None], wo.shape))
