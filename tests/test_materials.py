@@ -225,3 +225,19 @@ def test_render_bad_material_is_a_one_line_error(tmp_path, capsys):
     assert err.count("\n") == 1 and "--material: expected a material" in err
     assert _render(tmp_path, "--material", "ggx:0.2", "--glossy-method", "phong") == 2
     assert "--glossy-method must be one of" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", sorted(MATERIALS))
+def test_every_registered_kind(kind, variant):
+    """The template every material plugin passes: its syntax parses, round-trips and loads in Mitsuba."""
+    import mitsuba as mi
+
+    constructor = MATERIALS[kind]
+    syntax = getattr(constructor, "syntax", kind)
+    text = syntax.replace("ALPHA", "0.5").replace(":R", ":0.5")
+    material = parse_material(text)
+    assert parse_material(material.name) == material
+    assert mi.load_dict(material.mitsuba_bsdf()) is not None
+    assert constructor.__doc__
+    module = __import__(constructor.__module__, fromlist=["_"])
+    assert module.__doc__ and "Mitsuba" in module.__doc__  # its meaning and citation
