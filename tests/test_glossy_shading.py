@@ -8,7 +8,7 @@ from conftest import random_directions
 
 from harness.envmap.environment import Environment
 from harness.materials.dfg import dfg_table
-from harness.materials.lobes import ggx_zonal_coefficients
+from harness.materials.lobes import ggx_lobe, ggx_zonal_coefficients
 from harness.render import glossy_shading as gs
 from harness.sh.basis import sh_basis
 from harness.sh.convolution import clamped_cosine_coefficient
@@ -137,7 +137,7 @@ def _lobe_average(radiance, r, alpha, n_theta=400, n_phi=256):
     t2 = np.cross(r, t1)
     st, ct = np.sin(theta)[:, None, None], np.cos(theta)[:, None, None]
     d = ct * r + st * (np.cos(phi)[None, :, None] * t1 + np.sin(phi)[None, :, None] * t2)
-    k = gs.ggx_lobe(np.cos(theta), alpha)[:, None] * w_theta[:, None] * np.ones(n_phi)
+    k = ggx_lobe(theta, alpha)[:, None] * w_theta[:, None] * np.ones(n_phi)
     values = radiance(d.reshape(-1, 3)).reshape(n_theta, n_phi, -1)
     return np.einsum("tp,tpc->c", k, values) / k.sum()
 
@@ -195,7 +195,7 @@ def _brute_force_prefilter(env, alpha, directions, n=16):
     weight = (w_theta[:, None] * w_phi[None, :]).ravel()
     out = []
     for r in directions:
-        k = gs.ggx_lobe(local @ r, alpha) * weight
+        k = ggx_lobe(np.arccos(np.clip(local @ r, -1.0, 1.0)), alpha) * weight
         out.append(k @ radiance / k.sum())
     return np.array(out)
 

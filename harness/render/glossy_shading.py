@@ -153,10 +153,6 @@ def zonal_scales(alpha: float, degree: int, lobe: Callable | None = None) -> np.
     return scales
 
 
-DFG_COLUMN_SIZE = 257
-"""Nodes ``mu = k / 256`` of the DFG column uploaded per alpha (linear in the kernel)."""
-
-
 _DFG_DEFAULT: dict = {}
 
 
@@ -168,36 +164,7 @@ def _default_dfg():
     return _DFG_DEFAULT["table"]
 
 
-def dfg_column(alpha: float, dfg=None) -> np.ndarray:
-    """Directional albedo A(mu_k, alpha) at ``mu_k = k / (DFG_COLUMN_SIZE - 1)``, (DFG_COLUMN_SIZE,) float64.
-
-    ``dfg`` is a :class:`harness.materials.dfg.DFGTable` (default: Mitsuba's
-    separable shadowing), read through its ``albedo(mu, alpha)``; alpha = 0
-    (the mirror, F = 1) is 1 everywhere. The kernel interpolates the column
-    linearly in mu, so between the table's own nodes it adds at most the
-    table's second difference over 1/256.
-    """
-    alpha = _check_alpha(alpha)
-    mu = np.linspace(0.0, 1.0, DFG_COLUMN_SIZE)
-    if alpha == 0.0:
-        return np.ones_like(mu)
-    table = _default_dfg() if dfg is None else dfg
-    return np.asarray(table.albedo(mu, np.full_like(mu, alpha)), dtype=np.float64).reshape(DFG_COLUMN_SIZE)
-
-
 # --------------------------------------------------------------------------- GGX lobe and prefiltering
-
-
-def ggx_lobe(cos_angle, alpha: float) -> np.ndarray:
-    """The n = v GGX lobe ``K(t) = D(h) t`` for ``t = r . l > 0``, else 0; ``h = normalize(r + l)``.
-
-    ``(r . h)^2 = (1 + t) / 2``, ``D = a^2 / (pi ((r . h)^2 (a^2 - 1) + 1)^2)``
-    [sr^-1]. At alpha = 1, ``K = t / pi``: the clamped cosine.
-    """
-    t = np.asarray(cos_angle, dtype=np.float64)
-    a2 = float(alpha) ** 2
-    denominator = 0.5 * (1.0 + t) * (a2 - 1.0) + 1.0
-    return np.where(t > 0.0, a2 / (math.pi * denominator * denominator) * t, 0.0)
 
 
 def ggx_lobe_half_width(alpha: float) -> float:
@@ -222,6 +189,11 @@ def prefiltered_size(alpha: float, height: int, width: int, samples_per_half_wid
     ``min(half_width / samples_per_half_width, max_texel_angle)``, never finer
     than the source; W_out divides ``width`` (the columns come out of an FFT at
     the source's columns).
+
+    Examples
+    --------
+    >>> prefiltered_size(0.3, 512, 1024), prefiltered_size(1.0, 512, 1024)
+    ((67, 256), (65, 128))
     """
     step = min(ggx_lobe_half_width(alpha) / samples_per_half_width, max_texel_angle)
     h_out = min(height, max(3, math.ceil(math.pi / step) + 1))
