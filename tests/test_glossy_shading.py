@@ -413,3 +413,41 @@ def test_gbuffer_outgoing_directions_and_shading(variant):
 
     bare = dataclasses.replace(gb, sample_directions=None, _device={})
     np.testing.assert_array_equal(bare.outgoing_directions(), np.broadcast_to(centre[:, None], wo.shape))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("alpha", [0.1, 0.5])
+def test_white_furnace_against_mitsuba_roughconductor(variant, alpha):
+    """Under a constant sky every method is exact: Lbar = 1, so the shading is A(n.wo, alpha), which is what
+    Mitsuba's roughconductor (ggx, material none) returns; this checks wo, mu and the DFG's shadowing (Mitsuba's
+    separable G) against the renderer itself. Tolerance: 4 sigma of the two-seed GT noise plus the DFG table's
+    bilinear error (below 1e-3 for mu > 0.2, up to 1.2e-2 at grazing mu, a few pixels of the sphere's rim);
+    measured 0.08 % relative RMS at 1024 spp."""
+    import mitsuba as mi
+
+    from harness.envmap.synthetic import constant
+    from harness.render import build_gbuffer
+    from harness.scene import build_assets, load_scene
+    from harness.scene.build import environment_to_world, mitsuba_sensor, mitsuba_shape
+
+    assets = build_assets(load_scene("sphere").with_resolution(32))
+    gb = build_gbuffer(assets)
+    env = constant(1.0, 16, 32)
+    shape = mitsuba_shape(assets)
+    shape["bsdf"] = {"type": "roughconductor", "distribution": "ggx", "alpha": alpha, "material": "none"}
+    scene = mi.load_dict({
+        "type": "scene", "shape": shape, "sensor": mitsuba_sensor(assets.spec, sampler="multijitter", spp=256),
+        "integrator": {"type": "path", "max_depth": 2, "hide_emitters": True},
+        "emitter": {"type": "envmap", "bitmap": mi.Bitmap(np.array(env.bitmap)),
+                    "to_world": mi.ScalarTransform4f(environment_to_world(env))}})
+    renders = [np.array(mi.render(scene, spp=256, seed=seed)) for seed in (1, 2)]
+    mask = gb.mask & (renders[0][..., 3] > 0.999) & (renders[1][..., 3] > 0.999)
+    truth = 0.5 * (renders[0][..., :3] + renders[1][..., :3])[mask]
+    sigma = np.sqrt(np.mean((renders[0][..., :3] - renders[1][..., :3])[mask] ** 2) / 4)  # of the two-seed mean
+    scale = np.sqrt(np.mean(truth**2))
+    c = np.zeros((9, 3))
+    c[0] = 2.0 * math.sqrt(math.pi)  # L = 1
+    for method in gs.GLOSSY_METHODS:
+        image = gs.shade_glossy(gb, method=method, alpha=alpha, coefficients=c, environment=env)
+        error = np.sqrt(np.mean((image[mask] - truth) ** 2))
+        assert error < 4 * sigma + 2e-3 * scale, (method, error / scale, sigma / scale)
