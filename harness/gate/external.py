@@ -10,7 +10,10 @@ The engines' conventions -- ``ours``, ``three.js``, ``babylon``, ``filament``,
 basis signs, constants, what is folded in, their file forms and the sources
 they were read from. This module reads a brought file
 (:func:`load_external`), converts it (:func:`to_ours`, :func:`from_ours`) and,
-when the gate fails it, names the likely mistake (:func:`diagnosis_text`).
+when the gate fails it, names the likely mistake (:func:`diagnosis_text`): the
+parameter-free repairs below first, then the fitted hypotheses of
+:mod:`harness.scoring.diagnosis` (any yaw, frames, channel order, scales,
+windows, truncation, and each engine's pipeline applied to the map).
 
 Windowing is not a convention: cmgen windows its SH by default (sinc^4,
 "auto"), which can move the gate error beyond the ``byo`` allowance on its
@@ -342,50 +345,6 @@ def _convention_mixups(raw, convention, variant):
     return out
 
 
-# window families: name, weights(l, parameter), parameter range, how the parameter is named
-def _sinc4(l, cutoff):
-    x = l / cutoff
-    return np.where(x < 1, np.sinc(x) ** 4, 0.0)
-
-
-def _hann(l, cutoff):
-    return np.where(l < cutoff, 0.5 * (1 + np.cos(np.pi * l / cutoff)), 0.0)
-
-
-def _lanczos(l, cutoff):
-    return np.where(l < cutoff, np.sinc(l / cutoff), 0.0)
-
-
-def _laplacian(l, lam):
-    return 1.0 / (1.0 + lam * l * l * (l + 1) ** 2)
-
-
-WINDOW_FAMILIES = (
-    ("cmgen's sinc^4 window (its default, 'auto')", _sinc4, "cutoff", (1.0, 64.0)),
-    ("a Hann window", _hann, "cutoff", (1.0, 64.0)),
-    ("a Lanczos window", _lanczos, "cutoff", (1.0, 64.0)),
-    ("Sloan's Laplacian window", _laplacian, "lambda", (1e-6, 10.0)),
-)
-
-
-def _fit_window(values, exact, weights, lo, hi):
-    """(best parameter, distance) of ``values ~ w_l(parameter) exact`` on a log grid, refined once."""
-    degree = degree_of(len(exact))
-    l = np.array([sh_lm(i)[0] for i in range(len(exact))], dtype=float)
-
-    def dist(p):
-        return _distance(values, weights(l, p)[:, None] * exact)
-
-    lo = max(lo, degree + 1e-9) if weights is not _laplacian else lo
-    grid = np.geomspace(lo, hi, 200)
-    d = np.array([dist(p) for p in grid])
-    k = int(np.argmin(d))
-    fine = np.geomspace(grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)], 60)
-    fd = np.array([dist(p) for p in fine])
-    j = int(np.argmin(fd))
-    return float(fine[j]), float(fd[j])
-
-
 def _brightest_direction(env) -> np.ndarray:
     from ..conventions import rec709_luminance, uv_to_direction, row_v, column_u
 
@@ -458,8 +417,11 @@ def diagnosis_text(values, exact, *, threshold: float = 0.01, external=None, env
         tell = "" if len(same) == 1 else "; the coefficients cannot tell these apart"
         return f"{text}; {' or '.join(r[0] for r in same[:2])} brings that to {best[2]:.3g}: looks like {names}{tell}"
     fitted = _fitted(values, exact, given, env, convention)
+    tested = _tested(values, exact, env, convention)
+    if tested is not None and (fitted is None or tested[0] < fitted[0]):
+        return f"{text}; {tested[1]}"
     if fitted is not None:
-        return f"{text}; {fitted}"
+        return f"{text}; {fitted[1]}"
     if best[0] != "nothing" and best[2] < 0.5 * given:
         return f"{text}; {best[0]} brings that to {best[2]:.3g}: looks like {best[1]}"
     return f"{text}; no known convention mistake explains it"
@@ -470,11 +432,25 @@ def _join(names):
     return unique[0] if len(unique) == 1 else ", ".join(unique[:-1]) + " or " + unique[-1]
 
 
+def _tested(values, exact, env, convention):
+    """(residual, phrase) of :func:`harness.scoring.diagnosis.diagnose_prediction` (a fitted yaw, frames,
+    the engines' pipelines applied to the map, ...) when it explains the difference, else None."""
+    from ..scoring.diagnosis import diagnose_prediction
+
+    diagnosis = diagnose_prediction(values, exact, truth_env=env, convention=convention)
+    if diagnosis.unexplained or diagnosis.hypothesis == "none":
+        return None
+    return diagnosis.residual, f"{diagnosis.text()}: {diagnosis.question}"
+
+
 def _fitted(values, exact, given, env, convention):
-    """The best fitted model (window, lost energy, scale) as a phrase, or None if none explains the difference."""
+    """(distance, phrase) of the best fitted model (window, lost energy at the brightest texel, scale), or None
+    if none explains the difference."""
+    from ..scoring.diagnosis import WINDOW_FAMILIES, fit_window
+
     candidates = []
     for name, weights, parameter, (lo, hi) in WINDOW_FAMILIES:
-        p, d = _fit_window(values, exact, weights, lo, hi)
+        p, d = fit_window(values, exact, weights, lo, hi)
         degree = degree_of(len(exact))
         w = weights(np.arange(degree + 1, dtype=float), p)
         bands = ", ".join(f"band {l} x {w[l]:.3g}" for l in range(1, degree + 1))
@@ -502,5 +478,5 @@ def _fitted(values, exact, given, env, convention):
     candidates.append((_distance(values, scale * exact), f"a uniform scale of {scale:.4g} (exposure or intensity)"))
     d, phrase = min(candidates, key=lambda c: c[0])
     if d < 0.5 * given and d < 0.05:
-        return f"{phrase} (leaves {d:.3g})"
+        return d, f"{phrase} (leaves {d:.3g})"
     return None
