@@ -38,7 +38,7 @@ h1{margin:0 0 4px}.meta{margin:0 0 8px;color:#555;font-size:.85em}
 nav.toc{font-size:.9em;margin:8px 0}nav.toc ol{columns:3;margin:4px 0}
 details.section>summary{cursor:pointer}details.section>summary h2{display:inline-block;
 margin:.8em 0 .3em;border:0}details.section{border-bottom:1px solid #ddd}
-table.tiles td,table.tiles th{padding:1px;border:0;font-size:.8em;vertical-align:middle}
+table.tiles td,table.tiles th{padding:1px;border:0;font-size:.8em;vertical-align:middle;text-align:center}
 img.tile{display:block;max-width:none}
 """
 

@@ -38,6 +38,27 @@ PNG_LEVEL = 6  # zlib level of compact_png_bytes: on 150 default-sweep previews 
 # at 1.6 ms, level 9 4.9 KB at 21 ms
 
 
+def write_linear_exr(path, image, *, half: bool) -> None:
+    """A linear image, (H, W, 3) as RGB or (H, W, 4) as RGBA, as a ZIP-compressed EXR: float32, or half
+    (float16) when ``half``.
+
+    Half keeps 11 significant bits (relative rounding error <= 2^-11 = 0.049 %, measured 0.021 % RMS on
+    a 128^2 SH image): 4x smaller than float32 with ZIP (16 KB against 65 KB), and far below a Mitsuba
+    GT's noise (0.4-2 %), the image it would be compared with. ZIP against RLE: 20 % smaller in float32.
+    """
+    import OpenEXR
+
+    from ..io_utils import atomic_path
+
+    a = np.ascontiguousarray(image, dtype=np.float16 if half else np.float32)
+    if a.ndim != 3 or a.shape[2] not in (3, 4):
+        raise ValueError(f"EXR image must be (H, W, 3) or (H, W, 4), got {a.shape}")
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with atomic_path(path) as tmp:
+        with OpenEXR.File(header, {"RGBA" if a.shape[2] == 4 else "RGB": a}) as f:
+            f.write(str(tmp))
+
+
 def compact_png_bytes(pixels: np.ndarray) -> bytes:
     """PNG of (H, W, 3) uint8 pixels, lossless: a palette PNG when they hold at most 256 colours (error
     heat maps), else RGB; zlib level :data:`PNG_LEVEL`."""

@@ -12,9 +12,6 @@ import base64
 import html
 from pathlib import Path
 
-import numpy as np
-
-from .images import mosaic
 from .summary import format_cell
 
 
@@ -36,37 +33,6 @@ def _figure(png: bytes | None, caption: str) -> str:
     if png is None:
         return ""
     return f"<figure>{_img(png, caption)}<figcaption>{html.escape(caption)}</figcaption></figure>"
-
-
-def _load_png(path: Path):
-    from PIL import Image
-
-    if not path.is_file():
-        return None
-    with Image.open(path) as im:
-        return np.asarray(im.convert("RGB"))
-
-
-MOSAIC_WEBP_QUALITY = 90
-
-
-def _mosaic_png(rows) -> bytes | None:
-    """A grid of tiles (None = a gap) as one image, or None when every tile is missing.
-
-    Encoded as lossy WebP at quality :data:`MOSAIC_WEBP_QUALITY`: these are 8-bit tone-mapped previews
-    and error maps (the linear pixels are the EXR files beside them, the HDR tiles of the seed's grid),
-    measured 2.8-3.6x smaller than PNG on the default sweep's grids; method 2: 2.4x faster to encode than
-    method 4 for 3.5 % more bytes.
-    """
-    if all(t is None for r in rows for t in r):
-        return None
-    import io
-
-    from PIL import Image
-
-    buf = io.BytesIO()
-    Image.fromarray(mosaic(rows)).save(buf, format="WEBP", quality=MOSAIC_WEBP_QUALITY, method=2)
-    return buf.getvalue()
 
 
 IMAGES_URL = "images"  # the sweep's image folder (harness.sweep: IMAGES_DIR), beside report.html

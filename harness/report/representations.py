@@ -138,7 +138,6 @@ def figure_jobs(rows, images: Path) -> list:
     ``"rows"`` in args names the report's shared rows.
     """
     reps = _rep_rows(rows)
-    names = list(dict.fromkeys(r["representation"] for r in reps))
     jobs = []
     for scene in dict.fromkeys(r["scene"] for r in reps):
         jobs.append((("floats", scene), "representations:error_vs_floats", ("rows", scene)))

@@ -60,9 +60,29 @@ def group_images(ctx: GroupContext) -> list:
     return files
 
 
+def linear_copy(name: str) -> str | None:
+    """Which linear EXR an image file keeps: "float" (the ground truths: the arbiter, with its noise), "half"
+    (the quadrature points, unwindowed and PRT: what the report's HDR tiles read), None (MC points and
+    representations: their display PNG and error map only).
+
+    ``name``: ``<scene>__<envmap>__<tag>...exr`` (:func:`image_name`, :func:`gt_image_name`). The MC and
+    representation EXRs were 80 % of a default sweep's folder (79.6 of 148.7 MB) and nothing reads them.
+    """
+    parts = name.split("__")
+    tag = parts[2] if len(parts) > 2 else ""
+    return "float" if tag.startswith("gt") else "half" if tag.startswith("q-") else None
+
+
 def write_images(files, images_dir: Path) -> None:
-    """Write [(name, array)]: ``.exr`` linear float, ``.png`` uint8 display pixels."""
-    from ..report.images import write_exr, write_png
+    """Write [(name, array)]: ``.exr`` linear (:func:`linear_copy` says which, float32 or half, ZIP),
+    ``.png`` uint8 display pixels (lossless; a palette PNG for the error maps' 256 colours)."""
+    from ..io_utils import write_bytes_atomic
+    from ..report.images import compact_png_bytes, write_linear_exr
 
     for name, pixels in files:
-        (write_exr if name.endswith(".exr") else write_png)(images_dir / name, pixels)
+        if name.endswith(".exr"):
+            kind = linear_copy(name)
+            if kind is not None:
+                write_linear_exr(images_dir / name, pixels, half=kind == "half")
+        else:
+            write_bytes_atomic(images_dir / name, compact_png_bytes(pixels))
