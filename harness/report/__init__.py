@@ -1,6 +1,8 @@
-"""Reports from a results folder: ``report.html`` (self-contained) and ``summary.md``."""
+"""Reports from a results folder: ``report.html`` (opens offline from ``file:``; the sweep's
+``images/`` beside it) and ``summary.md``; :func:`findings`, the sentences that open the page."""
 
+from .findings import Finding, findings
 from .html import write_report
 from .summary import summary_table
 
-__all__ = ["write_report", "summary_table"]
+__all__ = ["Finding", "findings", "write_report", "summary_table"]
