@@ -46,6 +46,7 @@ the result is 0, as Mitsuba's one-sided BSDFs give.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 from typing import Callable
 
@@ -369,6 +370,7 @@ def prefilter_bitmap(bitmap, alpha: float, *, size: tuple[int, int] | None = Non
 
 _PREFILTER_CACHE: dict = {}
 _PREFILTER_CACHE_SIZE = 16
+_PREFILTER_LOCK = threading.Lock()  # a sweep's groups may shade from several threads
 
 
 def prefilter_environment(env, alpha: float, *, size: tuple[int, int] | None = None,
@@ -384,12 +386,13 @@ def prefilter_environment(env, alpha: float, *, size: tuple[int, int] | None = N
     within 1e-4 relative, on maps with a texel 200-300x the rest, for alpha
     from 0.01 to 1. The lookup between texels is bilinear, as the engines'
     is; at the default size (:func:`prefiltered_size`) it adds at most 0.3 %
-    of the map's largest value next to a 4 degree sun, which is the error
-    of the split-sum's lighting term as a whole.
+    of the map's largest value next to a 4 degree sun. So the looked-up
+    lighting term is the exact n = v = r convolution to within that.
     """
     alpha = _check_alpha(alpha)
     key = (env.content_hash(), alpha, size, sub_samples)
-    cached = _PREFILTER_CACHE.get(key)
+    with _PREFILTER_LOCK:
+        cached = _PREFILTER_CACHE.get(key)
     if cached is not None:
         return cached
     if alpha == 0.0:
@@ -397,9 +400,10 @@ def prefilter_environment(env, alpha: float, *, size: tuple[int, int] | None = N
     else:
         bitmap = prefilter_bitmap(env.bitmap, alpha, size=size, sub_samples=sub_samples).astype(np.float32)
     result = PrefilteredEnvironment(bitmap, np.asarray(env.to_world, dtype=np.float64), alpha)
-    if len(_PREFILTER_CACHE) >= _PREFILTER_CACHE_SIZE:
-        _PREFILTER_CACHE.pop(next(iter(_PREFILTER_CACHE)))
-    _PREFILTER_CACHE[key] = result
+    with _PREFILTER_LOCK:
+        while len(_PREFILTER_CACHE) >= _PREFILTER_CACHE_SIZE:
+            _PREFILTER_CACHE.pop(next(iter(_PREFILTER_CACHE)))
+        _PREFILTER_CACHE[key] = result
     return result
 
 
