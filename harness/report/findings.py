@@ -365,4 +365,4 @@ def findings_html(items: list[Finding]) -> str:
     """The findings as the page's opening paragraph."""
     if not items:
         return ""
-    return "<p class='findings'>" + " ".join(html.escape(f.text) for f in items) + "</p>"
+    return "<p class='findings'><b>Findings.</b> " + " ".join(html.escape(f.text) for f in items) + "</p>"

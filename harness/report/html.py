@@ -296,7 +296,7 @@ def _page(folder, data, doc, config, scenes, envmaps, all_scenes, images, pool) 
             f"&middot; degrees {min(config['degrees'])}–{max(config['degrees'])} &middot; GT {config['ground_truth']['spp']} "
             f"spp {html.escape(config['ground_truth']['sampler'])}, max_depth {config['ground_truth']['max_depth']}, "
             f"{config['ground_truth']['resolution']}² px &middot; variant {html.escape(str(prov['variant']))} &middot; "
-            f"{doc['timings']['total_seconds']:.1f} s &middot; error: noise-debiased relative RMS vs the reference "
+            f"{doc['timings']['total_seconds']:.1f} s &middot; error = noise-debiased relative RMS "
             "(<a href='#s-how-to-read-the-numbers'>how to read it</a>)</p>",
             _opening(data, groups, found)]
     parts = ["<h2>How to read the numbers</h2>",
