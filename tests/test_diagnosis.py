@@ -117,3 +117,10 @@ def test_gate_prints_the_diagnosis_on_stdout(tmp_path, capsys, variant):
     line = next(l for l in out.splitlines() if l.startswith("diagnosis"))
     assert line.startswith("diagnosis (sunset@64x32, ours):") and "flipped directions" in line, out
     assert "gate error" in out and "exact projection" in out
+
+
+def test_a_yaw_by_any_angle_is_fitted_by_the_gate(env, exact):
+    """No parameter-free repair undoes a 37 degree yaw: the hypothesis-testing diagnosis fits it."""
+    yawed = project(env.with_rotation(rotation_matrix([0, 1, 0], 37.0)), 2).values
+    text = diagnosis_text(yawed, exact, env=env)
+    assert "a 37 deg yaw about +Y" in text and "frame mismatch" in text, text

@@ -476,7 +476,8 @@ def _fitted(values, exact, given, env, convention):
                                   f"cause: {' or '.join(causes)}"))
     scale = float(np.sum(values * exact) / np.sum(exact * exact))
     candidates.append((_distance(values, scale * exact), f"a uniform scale of {scale:.4g} (exposure or intensity)"))
-    d, phrase = min(candidates, key=lambda c: c[0])
+    # fits equal to rounding cannot be told apart: the first family listed wins
+    d, phrase = min(candidates, key=lambda c: max(c[0], 1e-8 * given))
     if d < 0.5 * given and d < 0.05:
         return d, f"{phrase} (leaves {d:.3g})"
     return None

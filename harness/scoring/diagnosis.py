@@ -67,6 +67,8 @@ BABYLON_MAX_HDRI_VALUE = 4096.0
 YAW_GRID_DEGREES = 0.5
 #: an improvement beyond this is a match to float64 rounding, not a factor worth printing
 EXACT_IMPROVEMENT = 1e6
+#: residuals below this fraction of the given difference are equal (float64 rounding of the fits)
+ROUNDING = 1e-8
 
 _CHANNELS = "RGB"
 
@@ -389,7 +391,10 @@ WINDOW_FAMILIES = (
 
 
 def fit_window(values, exact, weights, lo, hi):
-    """(best parameter, relative distance) of ``values ~ w_l(parameter) exact`` on a log grid, refined once."""
+    """(best parameter, relative distance) of ``values ~ w_l(parameter) exact``: a log grid, then a bounded
+    Brent search on log(parameter) around the grid's best point."""
+    from scipy.optimize import minimize_scalar
+
     degree = degree_of(len(exact))
     l = _band_of(len(exact)).astype(float)
     norm = float(np.linalg.norm(exact))
@@ -401,10 +406,11 @@ def fit_window(values, exact, weights, lo, hi):
     grid = np.geomspace(lo, hi, 200)
     d = np.array([dist(p) for p in grid])
     k = int(np.argmin(d))
-    fine = np.geomspace(grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)], 60)
-    fd = np.array([dist(p) for p in fine])
-    j = int(np.argmin(fd))
-    return float(fine[j]), float(fd[j])
+    a, b = math.log(grid[max(k - 1, 0)]), math.log(grid[min(k + 1, len(grid) - 1)])
+    best = minimize_scalar(lambda g: dist(math.exp(g)), bounds=(a, b), method="bounded", options={"xatol": 1e-10})
+    if best.fun <= d[k]:
+        return float(math.exp(best.x)), float(best.fun)
+    return float(grid[k]), float(d[k])
 
 
 def _window_fits(pred, truth, norm):
@@ -645,8 +651,9 @@ def fit_hypotheses(prediction, truth, *, truth_env=None, convention=None) -> lis
         fits += _pipeline_fits(prediction, truth, norm, truth_env, convention)
     preferred = {"babylon": "babylon clamp", "three.js": "three.js sampling", "filament": "cmgen sampling"}
     first = preferred.get(convention)
-    # equal residuals (to rounding) cannot be told apart: the convention's own engine, then simpler families first
-    return sorted(fits, key=lambda f: (round(f.residual, 12), f.name != first))
+    # residuals equal to rounding cannot be told apart: the convention's own engine first, then the order above
+    floor = ROUNDING * float(np.linalg.norm(prediction - truth)) / norm if norm > 0 else 0.0
+    return sorted(fits, key=lambda f: (max(f.residual, floor), f.name != first))
 
 
 def _per_band(difference, norm, n):
