@@ -277,7 +277,7 @@ TOC_SCRIPT = """
 (function () {
   function openTarget() {
     var id = decodeURIComponent(location.hash.slice(1)), el = id && document.getElementById(id);
-    if (el && el.tagName === 'DETAILS') { el.open = true; }
+    if (el && el.tagName === 'DETAILS') { el.open = true; el.scrollIntoView(); }  // the jump came before it opened
   }
   window.addEventListener('hashchange', openTarget);
   openTarget();
