@@ -104,19 +104,39 @@ def field_comments(cls) -> dict[str, str]:
 
 
 def attribute_docs(cls) -> dict[str, str]:
-    """``{field: description}`` from the numpydoc ``Attributes`` section of ``cls``'s docstring."""
-    from numpydoc.docscrape import NumpyDocString
+    """``{field: description}`` from the numpydoc ``Attributes`` section of ``cls``'s docstring.
 
-    doc = NumpyDocString(inspect.getdoc(cls) or "")
-    out = {}
-    for param in doc["Attributes"]:
-        text = " ".join(line.strip() for line in param.desc).strip()
-        if param.type and not text:
-            text = param.type
-        elif param.type and param.type.startswith("{"):
-            text = f"{param.type}: {text}"
-        for name in param.name.split(","):
-            out[name.strip()] = text
+    Read line by line (``name[, name] : text`` then more-indented continuation lines), because
+    these entries often put the whole description after the colon, where a type would go.
+    """
+    lines = (inspect.getdoc(cls) or "").splitlines()
+    out: dict[str, str] = {}
+    try:
+        start = next(k for k, line in enumerate(lines) if line.strip() == "Attributes"
+                     and k + 1 < len(lines) and set(lines[k + 1].strip()) == {"-"})
+    except StopIteration:
+        return out
+    names: list[str] = []
+    parts: list[str] = []
+
+    def flush():
+        if parts and parts[0].startswith("{") and parts[0].endswith("}") and len(parts) > 1:
+            parts[0] += ":"  # a choice set, then its explanation
+        for name in names:
+            out[name] = " ".join(parts).strip()
+
+    for line in lines[start + 2:]:
+        if not line.strip():
+            continue
+        if not line.startswith(" "):
+            if " : " not in line and not line.rstrip().endswith(":"):
+                break  # the next section
+            flush()
+            head, _, rest = line.partition(" : ") if " : " in line else (line.rstrip(":"), "", "")
+            names, parts = [n.strip() for n in head.split(",")], [rest.strip()]
+        else:
+            parts.append(line.strip())
+    flush()
     return out
 
 
