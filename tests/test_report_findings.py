@@ -157,3 +157,12 @@ def test_ratio_is_a_parameter():
     out = _by_topic(_full(), ratio=3.0)
     assert "within 3× of quadrature on 2 of 2 maps (uniform: 1 of 2)" in out["samplers"].text
     assert MC_RATIO == 1.5
+
+
+def test_a_sampler_without_finite_errors_counts_no_map():
+    rows = [r for r in _full() if not (r["method"] == "mc" and r["sampler"] == "uniform" and r["envmap"] == "a")]
+    rows += [_mc("ball", "a", "uniform", n, 2, seed, float("nan")) for n in (100, 10000) for seed in range(3)]
+    out = _by_topic(rows)
+    # uniform on map a has no number: only b counts (0.10 against 0.08: within)
+    assert out["samplers"].numbers["worst"] == "uniform" and out["samplers"].numbers["worst_within"] == 1
+    assert "(uniform: 1 of 1)" in out["samplers"].text

@@ -179,15 +179,15 @@ def _sampler_finding(data, q: list[dict], convex: list[str], samples: int, ratio
     n_ref = max([n for n in counts if n <= samples] or counts[:1])
     samplers = list(dict.fromkeys(k[2] for k in mine))
 
-    def verdicts(sampler, n):
-        return {env: _within(_mc_cell(data.mc.get((scene, env, sampler, "none", "unshadowed", degree, n))), cell, ratio)
-                for env, cell in quad.items()
-                if data.mc.get((scene, env, sampler, "none", "unshadowed", degree, n)) is not None}
+    def verdicts(sampler, n):  # per envmap with an MC number: within (True / False) or undecided (None)
+        mc_cells = {env: _mc_cell(data.mc.get((scene, env, sampler, "none", "unshadowed", degree, n))) for env in quad}
+        return {env: _within(mc_cells[env], cell, ratio) for env, cell in quad.items() if mc_cells[env] is not None}
 
     def score(sampler):
         v = verdicts(sampler, n_ref)
-        ratios = [_mc_cell(data.mc.get((scene, env, sampler, "none", "unshadowed", degree, n_ref))).shown / quad[env].shown
-                  for env in v if quad[env] is not None and quad[env].shown > 0]
+        cells = {env: _mc_cell(data.mc.get((scene, env, sampler, "none", "unshadowed", degree, n_ref))) for env in v}
+        ratios = [cells[env].shown / quad[env].shown for env in v
+                  if cells[env] is not None and quad[env] is not None and quad[env].shown > 0]
         median = sorted(ratios)[len(ratios) // 2] if ratios else math.inf
         return sum(x is True for x in v.values()), -median
 
@@ -334,7 +334,7 @@ def findings(rows, *, samples: int = REFERENCE_SAMPLES, ratio: float = MC_RATIO)
       when none was) and every envmap, at the focus degree (:data:`FOCUS_DEGREE` if swept, else
       the next degree above, else the largest) and at the largest degree.
     * **samplers**: on the scene with the most MC points (a convex one first), at the focus
-      degree and the largest N <= ``samples``: per envmap, the median over seeds of the MC error
+      degree and the largest N <= ``samples``: per envmap with a finite MC number, the median over seeds of the MC error
       (resolved when most seeds are) against ``ratio`` x the quadrature error. A map counts as
       within only where the numbers decide it (a bound on the MC side below the limit does; a
       bound on the quadrature side leaves the point undecided unless MC is already above it).
