@@ -65,12 +65,15 @@ def linear_copy(name: str) -> str | None:
     (the quadrature points, unwindowed and PRT: what the report's HDR tiles read), None (MC points and
     representations: their display PNG and error map only).
 
-    ``name``: ``<scene>__<envmap>__<tag>...exr`` (:func:`image_name`, :func:`gt_image_name`). The MC and
-    representation EXRs were 80 % of a default sweep's folder (79.6 of 148.7 MB) and nothing reads them.
+    ``name``: ``<stem>__gt[-depth<d>].exr`` (:func:`gt_image_name`) or ``<stem>__q-<window>[-<transport>]__L<d>.exr``
+    (:func:`image_name`), the tag read from the end (a stem may hold ``__`` itself). The MC and
+    representation EXRs were 54 % of a default sweep's folder (79.6 of 148.7 MB) and nothing read them.
     """
-    parts = name.split("__")
-    tag = parts[2] if len(parts) > 2 else ""
-    return "float" if tag.startswith("gt") else "half" if tag.startswith("q-") else None
+    import re
+
+    if re.search(r"__gt(?:-depth(?:inf|\d+))?\.exr$", name):
+        return "float"
+    return "half" if re.search(r"__q-[A-Za-z0-9.+-]+__L\d+\.exr$", name) else None
 
 
 def write_images(files, images_dir: Path) -> None:
