@@ -205,6 +205,23 @@ def test_split_into_smooth_and_bright_parts_is_exact_and_the_bright_points_carry
             assert np.allclose(weights.sum(axis=0), exact, rtol=1e-6)
 
 
+@pytest.mark.parametrize("width", [0.1, 0.5])
+def test_quadtree_points_keep_the_power_and_meet_the_tolerance_within_the_budget(variant, width):
+    env = load_environment("studio")
+    part = gr.BrightPart(env.bitmap, env.to_world)
+    exact = np.einsum("j,jwc->c", texel_solid_angles(env.height, env.width), env.bitmap.astype(np.float64))
+    for tolerance, budget in ((0.05, 2048), (0.0125, 8192), (1e-6, 512)):
+        directions, weights, indicator = part.adaptive_points(width, tolerance, budget)
+        assert directions.shape[0] <= budget
+        assert np.allclose(np.linalg.norm(directions, axis=1), 1.0)
+        # merging moves weight between points, never loses it: the cells' midpoint rule is O(texel^2)
+        assert np.allclose(weights.sum(axis=0), exact, rtol=1e-4)
+        if directions.shape[0] < budget:
+            assert indicator <= tolerance
+    # a budget too small for the tolerance: it takes all the points it may, and says what it reached
+    assert part.adaptive_points(width, 1e-6, 512)[2] > 1e-6
+
+
 def test_sh_source_reproduces_the_bitmap_it_was_sampled_from(variant):
     """A band-limited map: the SH function and the bilinear bitmap of its samples differ by the bitmap's interpolation."""
     env, coefficients = synthetic.band_limited(4, height=256)
@@ -242,7 +259,7 @@ def test_stated_accuracy_bounds_the_true_error_of_a_sphere_image(variant):
         ref = gr.glossy_reference_image(gbuffer, env, material, eye=eye, target_accuracy=1.0)  # no refinement
         assert ref.refine == 0
         truth = gr.glossy_radiance(material, env, gbuffer.normals.reshape(-1, 3),
-                                   gr.view_directions(gbuffer, eye).reshape(-1, 3), refine=3)
+                                   gr.view_directions(gbuffer, eye).reshape(-1, 3), refine=2)
         true_error = _rel_rmse(ref.pixels, truth.reshape(ref.samples.shape).mean(axis=1))
         assert true_error <= ref.accuracy_rel_rmse, (envmap, material, true_error, ref.accuracy_rel_rmse)
 

@@ -79,7 +79,7 @@ from .. import backend
 # points per side of the rough materials' grids to start from
 DEFAULT_GRID = 16
 # refinements the accuracy check may add (each doubles the grid per side and halves the bright blocks)
-MAX_REFINE = 2
+MAX_REFINE = 1
 # sub-samples re-run one refinement finer to state the accuracy
 CHECK_SAMPLES = 1024
 # the stated accuracy is this many times the difference to the next refinement (measured: the true
@@ -87,21 +87,30 @@ CHECK_SAMPLES = 1024
 ACCURACY_SAFETY = 2.0
 TARGET_ACCURACY = 2e-3
 SAMPLE_CHUNK = 1 << 16
-# bitmap blocks with a texel brighter than this many times the map's mean radiance (largest channel) are
-# integrated over their own bilinear cells (BrightPart), the rest of the map by the BRDF-lobe grid; at
-# most MAX_BRIGHT_BLOCKS of the brightest
+# bitmap texels brighter than this many times the map's mean radiance (largest channel) are integrated
+# over their own bilinear cells (BrightPart), the rest of the map by the BRDF-lobe grid ("lobe" rule);
+# at most MAX_BRIGHT_BLOCKS of the brightest
 BRIGHT_FACTOR = 10.0
-MAX_BRIGHT_BLOCKS = 1024
-DEFAULT_CELL_NODES = 1
-# a bright block spans at most this fraction of the lobe's width (alpha radians) on a side
-BLOCK_FRACTION = 0.0625
-MAX_BLOCK = 32
-# the whole map in at most this many block points ("map" rule), for lobes at least 1 / MAP_FRACTION
-# times as wide as such a block
+MAX_BRIGHT_BLOCKS = 1 << 16
+# the bright part's factors tried in turn (plan)
+BRIGHT_FACTORS = (3.0, 10.0, 30.0, 100.0, 300.0)
+# quadtree merging of the cells into block points (BrightPart.adaptive_points): the power-weighted mean
+# of (block size / lobe width)^2 over the points is at most MERGE_TOLERANCE (measured: uniform blocks of
+# 16 texels at alpha 0.5 on city, 0.038, gave a relative error of 6e-4)
+MERGE_TOLERANCE = 0.05
+# the same for the "lobe" rule's bright part: a narrow lobe's error grows faster with the block (measured:
+# studio at alpha 0.1, 0.05 left 2.6e-2 where 0.01 left 1e-3)
+BRIGHT_TOLERANCE = 0.01
+MAX_LEVEL = 6
+# points of the "map" rule (the whole map) and of the "lobe" rule's bright part
 MAP_POINTS = 2048
-MAP_FRACTION = 0.25
+BRIGHT_POINTS = 2048
+# the largest gain of the quadtree over uniform blocks that plan() expects (it skips the whole map's tree
+# for lobes too narrow even then; measured: studio at alpha 0.5 met the tolerance at 1127 points where
+# uniform blocks would have needed 40 times more)
+MAP_GAIN = 30.0
 # the width (radians, like alpha) a diffuse lobe's blocks are sized for
-DIFFUSE_WIDTH = 2.0
+DIFFUSE_WIDTH = 0.5
 
 ROUGH_TYPES = ("roughconductor", "roughplastic")
 SMOOTH_TYPES = ("conductor",)
@@ -167,7 +176,7 @@ class BitmapRadiance:
             out.append(w00 * g[0] + w01 * g[1] + w10 * g[2] + w11 * g[3])
         return m.Array3f(*out)
 
-    def split(self, block: int, *, factor: float = None, max_blocks: int = None):
+    def split(self, block: int = 1, *, factor: float = None, max_blocks: int = None):
         """(residual, bright): the same radiance as a smooth part plus the part of the bright blocks.
 
         The bilinear lookup is linear in the bitmap, so with ``B = B_rest + B_bright``
@@ -225,6 +234,7 @@ class BrightPart:
     def __init__(self, hot, to_world: np.ndarray):
         self.hot = hot
         self.to_world = np.asarray(to_world, np.float64)
+        self._memo, self._trees = {}, {}
         if hot is None:
             self.cells = np.zeros((0, 2), np.int64)
             return
@@ -236,10 +246,9 @@ class BrightPart:
                 cell |= np.roll(nonzero, -di, axis=1)[dj:height - 1 + dj]
         self.cells = np.argwhere(cell).astype(np.int64)
 
-    def points(self, block: int, q: int) -> tuple[np.ndarray, np.ndarray]:
-        if self.cells.shape[0] == 0:
-            return np.zeros((0, 3)), np.zeros((0, 3))
-        from ..conventions import rec709_luminance, uv_to_direction
+    def _cell_nodes(self, q: int):
+        """Directions (C, q^2, 3), local frame, and weights (C, q^2, 3) [W m^-2] of the cells' Gauss nodes."""
+        from ..conventions import uv_to_direction
 
         height, width = self.hot.shape[:2]
         t, w = np.polynomial.legendre.leggauss(int(q))
@@ -257,11 +266,21 @@ class BrightPart:
         delta = math.pi / (height - 1)
         theta = (j + ty) * delta
         local = uv_to_direction((i + 0.5 + tx) / width, theta / math.pi)  # (C, q^2, 3)
-        weight = (value * (ww * np.sin(theta) * delta * (2.0 * math.pi / width))[..., None]).reshape(-1, 3)
-        local = local.reshape(-1, 3)
+        return local, value * (ww * np.sin(theta) * delta * (2.0 * math.pi / width))[..., None]
+
+    def points(self, block: int, q: int) -> tuple[np.ndarray, np.ndarray]:
+        """Uniform merging: the cells of each ``block`` x ``block`` block of cells into one point."""
+        if self.cells.shape[0] == 0:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        from ..conventions import rec709_luminance
+
+        width = self.hot.shape[1]
+        local, weight = self._cell_nodes(q)
+        local, weight = local.reshape(-1, 3), weight.reshape(-1, 3)
         block = max(1, int(block))
         cols = -(-width // block)
-        label = np.repeat((j[:, 0] // block) * cols + (i[:, 0] // block), t.size ** 2)
+        j, i = self.cells[:, 0], self.cells[:, 1]
+        label = np.repeat((j // block) * cols + (i // block), int(q) ** 2)
         groups, index = np.unique(label, return_inverse=True)
         lum = np.abs(rec709_luminance(weight)) + 1e-300
         power = np.zeros((groups.size, 3))
@@ -270,6 +289,92 @@ class BrightPart:
         np.add.at(centre, index, local * lum[:, None])
         centre /= np.linalg.norm(centre, axis=1, keepdims=True)
         return centre @ self.to_world.T, power
+
+    def adaptive_points(self, width: float, tolerance: float, budget: int, q: int = 1):
+        """Block points merged by a quadtree: coarse where the map is dim, fine where it is bright.
+
+        Blocks of 2^l x 2^l cells (l <= :data:`MAX_LEVEL`) carry an error
+        indicator ``E = P (2^l delta / width)^2`` (P the block's luminance
+        weight, delta the texel's angle, ``width`` the lobe's in radians): the
+        merged point's error is second order in the block's size against the
+        lobe's. Blocks are split while their E exceeds a threshold E*, the
+        largest with ``sum E <= tolerance sum P`` over the leaves, raised until
+        at most ``budget`` leaves remain. E only decreases from a block to its
+        children, so a block is a leaf exactly for E* in [E, E_parent) (a cell:
+        [0, E_parent)), and the leaf count and indicator sum of every candidate
+        E* follow from sorted interval ends. Returns (directions (K, 3) world
+        frame, weights (K, 3) [W m^-2], the leaves' indicator sum over sum P).
+        """
+        key = (float(width), float(tolerance), int(budget), int(q))
+        if key in self._memo:
+            return self._memo[key]
+        if self.cells.shape[0] == 0:
+            return np.zeros((0, 3)), np.zeros((0, 3)), 0.0
+        levels, where, lo, hi, candidates, count, indicator, total = self._tree(int(q))
+        # every E is P (2^l delta)^2 / width^2: the tree is built for width 1 and scaled here
+        scale = float(width) ** 2
+        # count falls and the indicator grows with E*: the largest E* meeting both (the fewest points), else,
+        # the tolerance being out of the budget's reach, the smallest E* within the budget (the most points)
+        meets = np.flatnonzero((indicator <= tolerance * total * scale) & (count <= budget))
+        within = np.flatnonzero(count <= budget)
+        choice = meets[-1] if meets.size else (within[0] if within.size else candidates.size - 1)
+        threshold = candidates[choice]
+        leaf = (lo <= threshold) & (hi > threshold)
+        rows = []
+        for level, grid in enumerate(levels):
+            rows.append(grid.reshape(-1, 7)[where[leaf & (where[:, 0] == level), 1]])
+        blocks = np.concatenate(rows)
+        norm = np.linalg.norm(blocks[:, 3:6], axis=1, keepdims=True)
+        keep = norm[:, 0] > 0
+        result = ((blocks[keep, 3:6] / norm[keep]) @ self.to_world.T, blocks[keep, :3],
+                  float(indicator[choice] / (total * scale)) if total else 0.0)
+        self._memo[key] = result
+        return result
+
+    def _tree(self, q: int):
+        """The quadtree of the cells at unit lobe width (memoised per q): blocks, leaf intervals, sorted sums."""
+        if q in self._trees:
+            return self._trees[q]
+        from ..conventions import rec709_luminance
+
+        height, cols = self.hot.shape[0] - 1, self.hot.shape[1]
+        local, weight = self._cell_nodes(q)  # (C, q^2, 3) each
+        lum = np.abs(rec709_luminance(weight))
+        values = np.concatenate([weight.sum(axis=1), (local * lum[..., None]).sum(axis=1), lum.sum(axis=1)[:, None]],
+                                axis=1)  # (C, 7): power RGB, luminance-weighted direction sum, luminance
+        side = 1 << MAX_LEVEL
+        grid = np.zeros((-(-height // side) * side, -(-cols // side) * side, 7))
+        grid[self.cells[:, 0], self.cells[:, 1]] = values
+        delta = math.pi / height
+        levels, energies = [], []
+        for level in range(MAX_LEVEL + 1):
+            if level:
+                grid = grid.reshape(grid.shape[0] // 2, 2, grid.shape[1] // 2, 2, 7).sum(axis=(1, 3))
+            levels.append(grid)
+            energies.append(grid[..., 6] * ((1 << level) * delta) ** 2)
+        total = float(levels[-1][..., 6].sum())
+        # per block: the interval [lo, hi) of E* for which it is a leaf, and its E
+        lows, highs, es, where = [], [], [], []
+        for level, (g, e) in enumerate(zip(levels, energies)):
+            idx = np.flatnonzero(g[..., 6] > 0)
+            if level < MAX_LEVEL:
+                parent = energies[level + 1][np.unravel_index(idx, e.shape)[0] // 2,
+                                             np.unravel_index(idx, e.shape)[1] // 2]
+            else:
+                parent = np.full(idx.size, np.inf)
+            lows.append(np.zeros(idx.size) if level == 0 else e.ravel()[idx])
+            highs.append(parent)
+            es.append(e.ravel()[idx])
+            where.append(np.stack([np.full(idx.size, level), idx], axis=1))
+        lo, hi, e, where = (np.concatenate(a) for a in (lows, highs, es, where))
+        candidates = np.unique(np.concatenate([lo, hi[np.isfinite(hi)]]))
+        lo_order, hi_order = np.argsort(lo, kind="stable"), np.argsort(hi, kind="stable")
+        e_lo = np.concatenate([[0.0], np.cumsum(e[lo_order])])
+        e_hi = np.concatenate([[0.0], np.cumsum(e[hi_order])])
+        a = np.searchsorted(lo[lo_order], candidates, side="right")  # blocks with lo <= E*
+        b = np.searchsorted(hi[hi_order], candidates, side="right")  # blocks with hi <= E*
+        self._trees[q] = (levels, where, lo, hi, candidates, a - b, e_lo[a] - e_hi[b], total)
+        return self._trees[q]
 
 
 class SHRadiance:
@@ -391,13 +496,14 @@ def _horizon_cdf(wo, cos_p, sin_p, alpha2: float, ggx: bool):
     """t_max(phi_m): the CDF at the tilt theta_h where reflect(wo, m) meets the horizon, at azimuth phi_m.
 
     With m = (sin t cos p, sin t sin p, cos t), wo local: ``reflect(wo, m).z = c sin 2t + d cos 2t``,
-    c = wo_xy . (cos p, sin p), d = wo.z, zero at ``2 theta_h = atan2(c, d) + pi / 2``.
+    c = wo_xy . (cos p, sin p), d = wo.z, zero at ``2 theta_h = atan2(c, d) + pi / 2``, where
+    ``tan(theta_h) = (sqrt(c^2 + d^2) + c) / d``.
     """
     import drjit as dr
 
     c = wo.x * cos_p + wo.y * sin_p
-    theta_h = 0.5 * (dr.atan2(c, wo.z) + 0.5 * math.pi)
-    t = dr.tan(dr.minimum(theta_h, 0.5 * math.pi - 1e-6))
+    d = wo.z
+    t = (dr.sqrt(dr.fma(c, c, d * d)) + c) * dr.rcp(d)
     return _tan2_to_cdf(t * t, alpha2, ggx)
 
 
@@ -448,7 +554,7 @@ def _to_numpy(value, count: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Lobe:
-    """One BSDF component and how it is integrated.
+    """One BSDF component.
 
     Attributes
     ----------
@@ -458,19 +564,20 @@ class Lobe:
         Microfacet alpha of a glossy lobe; None for a diffuse one.
     ggx : bool
         GGX (else Beckmann) microfacets.
-    rule : {"lobe", "map"}
-        "lobe": the lobe grid (glossy) or the uniform hemisphere grid (diffuse)
-        on the map's smooth part plus the bright blocks as points; "map": the
-        whole map as block points (no grid), for lobes wide against a texel.
-    block : int
-        Texels per side of a block (:func:`block_size`).
     """
 
     component: int | None
     alpha: float | None
     ggx: bool
-    rule: str
-    block: int
+
+    @property
+    def width(self) -> float:
+        """The lobe's angular scale [rad] that the bitmap's blocks are sized against."""
+        return DIFFUSE_WIDTH if self.alpha is None else float(self.alpha)
+
+    @property
+    def name(self) -> str:
+        return "diffuse" if self.alpha is None else f"alpha{self.alpha:g}"
 
 
 def _lobe_sum(bsdf, lobe: Lobe, radiance, points, normals: np.ndarray, wo: np.ndarray, grid: int) -> np.ndarray:
@@ -557,44 +664,85 @@ def _mirror(bsdf, radiance, normals: np.ndarray, wo: np.ndarray) -> np.ndarray:
     return _to_numpy(dr.select(ok, mi.Vector3f(weight.x * lw.x, weight.y * lw.y, weight.z * lw.z), 0.0), count)
 
 
-def block_size(alpha: float, height: int) -> int:
-    """Texels per side of a bright block: a power of 2 spanning at most :data:`BLOCK_FRACTION` alpha radians."""
-    texel = math.pi / (int(height) - 1)
-    size = 1
-    while 2 * size <= MAX_BLOCK and 2 * size * texel <= BLOCK_FRACTION * float(alpha):
-        size *= 2
-    return size
-
-
-def lobes(material, height: int, width: int) -> list[Lobe]:
-    """The components of ``material`` (:func:`bsdf_dict`) and their rules for a map of ``height`` x ``width``.
-
-    The "map" rule tiles the whole map with the smallest power-of-2 blocks that
-    give at most :data:`MAP_POINTS` points; a lobe takes it when such a block
-    spans at most :data:`MAP_FRACTION` of the lobe's width (alpha radians;
-    :data:`DIFFUSE_WIDTH` for a diffuse lobe). The others take the "lobe" rule
-    with bright blocks of :func:`block_size`.
-    """
+def lobes(material) -> list[Lobe]:
+    """The components of ``material`` (:func:`bsdf_dict`): one glossy lobe, or a plastic's coat and diffuse base."""
     spec = bsdf_dict(material)
     if spec["type"] in SMOOTH_TYPES:
         return []
     ggx = spec.get("distribution", "beckmann") == "ggx"
     alpha = float(spec.get("alpha", 0.1))
-    cells = (int(height) - 1, int(width))
-    texel = math.pi / (int(height) - 1)
-    map_block = 1
-    while -(-cells[0] // map_block) * -(-cells[1] // map_block) > MAP_POINTS:
-        map_block *= 2
-
-    def lobe(component, a):
-        size = DIFFUSE_WIDTH if a is None else a
-        if map_block * texel <= MAP_FRACTION * size:
-            return Lobe(component, a, ggx, "map", map_block)
-        return Lobe(component, a, ggx, "lobe", block_size(size, height))
-
     if spec["type"] == "roughconductor":
-        return [lobe(None, alpha)]
-    return [lobe(0, alpha), lobe(1, None)]  # roughplastic: the coat, then the diffuse base
+        return [Lobe(None, alpha, ggx)]
+    return [Lobe(0, alpha, ggx), Lobe(1, None, ggx)]  # roughplastic: the coat, then the diffuse base
+
+
+@dataclass(frozen=True)
+class Rule:
+    """How one lobe is integrated against a bitmap (:func:`plan`).
+
+    rule "map": the whole map as quadtree block points (no grid); "lobe": the
+    lobe grid on the map's smooth part plus its bright texels as block points.
+    """
+
+    rule: str
+    residual: object
+    directions: np.ndarray
+    weights: np.ndarray
+    indicator: float
+
+
+_PARTS: dict = {}
+_PARTS_KEEP = 4
+
+
+def _parts(source) -> dict:
+    """{None: the whole map's part, factor: (residual, bright part)} of a BitmapRadiance, memoised by content."""
+    key = source.env.content_hash()
+    if key not in _PARTS:
+        while len(_PARTS) >= _PARTS_KEEP:
+            _PARTS.pop(next(iter(_PARTS)))
+        _PARTS[key] = {None: BrightPart(source.env.bitmap, source.env.to_world)}
+    return _PARTS[key]
+
+
+def _split(source, factor: float):
+    parts = _parts(source)
+    if factor not in parts:
+        parts[factor] = source.split(1, factor=factor)
+    return parts[factor]
+
+
+def plan(lobe: Lobe, source, refine: int = 0) -> Rule:
+    """The rule of ``lobe`` against a radiance source at refinement ``refine``.
+
+    Bitmaps: the whole map's quadtree (:meth:`BrightPart.adaptive_points`) gives
+    the "map" rule when it meets :data:`MERGE_TOLERANCE` within :data:`MAP_POINTS`
+    points. Else the "lobe" rule: the texels above the first factor of
+    :data:`BRIGHT_FACTORS` (times the map's mean) whose quadtree meets the
+    tolerance within :data:`BRIGHT_POINTS` (else the last factor) are the
+    bright part, the rest goes to the lobe grid. Refinement r divides the
+    tolerance by 4^r and multiplies the budget by 4^r (blocks half the size)
+    and takes 1 + r Gauss points per cell side; the choice of the rule and the
+    factor is that of r = 0. SH sources: the grid alone.
+    """
+    if not isinstance(source, BitmapRadiance):
+        return Rule("grid", source, np.zeros((0, 3)), np.zeros((0, 3)), 0.0)
+    scale = 4 ** int(refine)
+    height, width = source.env.bitmap.shape[:2]
+    # uniform blocks would need an indicator of cells delta^2 / (points width^2); the quadtree gains on a
+    # high-dynamic-range map, but not MAP_GAIN times: beyond that the whole map's tree is not even built
+    uniform = (height - 1) * width * (math.pi / (height - 1)) ** 2 / (MAP_POINTS * lobe.width ** 2)
+    if uniform <= MAP_GAIN * MERGE_TOLERANCE:
+        full = _parts(source)[None]
+        if full.adaptive_points(lobe.width, MERGE_TOLERANCE, MAP_POINTS)[2] <= MERGE_TOLERANCE:
+            d, w, ind = full.adaptive_points(lobe.width, MERGE_TOLERANCE / scale, MAP_POINTS * scale)
+            return Rule("map", None, d, w, ind)
+    for factor in BRIGHT_FACTORS:
+        residual, bright = _split(source, factor)
+        if bright.adaptive_points(lobe.width, BRIGHT_TOLERANCE, BRIGHT_POINTS)[2] <= BRIGHT_TOLERANCE:
+            break
+    d, w, ind = bright.adaptive_points(lobe.width, BRIGHT_TOLERANCE / scale, BRIGHT_POINTS * scale)
+    return Rule(f"lobe{factor:g}", residual, d, w, ind)
 
 
 def glossy_radiance(material, radiance, normals, wo, *, grid: int = DEFAULT_GRID, refine: int = 0,
@@ -639,22 +787,15 @@ def glossy_radiance(material, radiance, normals, wo, *, grid: int = DEFAULT_GRID
             sl = slice(start, start + sample_chunk)
             out[sl] = _mirror(bsdf, source, n[sl], w[sl])
         return out
-    bitmap = isinstance(source, BitmapRadiance)
-    for lobe in lobes(spec, *(source.env.bitmap.shape[:2] if bitmap else (2, 1))):
-        residual, points = source, None
-        if bitmap:
-            if lobe.rule == "map":
-                residual, bright = None, BrightPart(source.env.bitmap, source.env.to_world)
-            else:
-                residual, bright = source.split(lobe.block)
-            merged = lobe.block >> refine
-            directions, weights = bright.points(max(1, merged), 2 ** max(0, refine - lobe.block.bit_length() + 1))
-            if directions.shape[0]:
-                points = (m.Float(backend.aligned(directions.ravel(), np.float32)),
-                          m.Float(backend.aligned(weights.ravel(), np.float32)), directions.shape[0])
+    for lobe in lobes(spec):
+        rule = plan(lobe, source, refine)
+        points = None
+        if rule.directions.shape[0]:
+            points = (m.Float(backend.aligned(rule.directions.ravel(), np.float32)),
+                      m.Float(backend.aligned(rule.weights.ravel(), np.float32)), rule.directions.shape[0])
         for start in range(0, n.shape[0], sample_chunk):
             sl = slice(start, start + sample_chunk)
-            out[sl] += _lobe_sum(bsdf, lobe, residual, points, n[sl], w[sl], int(grid) << refine)
+            out[sl] += _lobe_sum(bsdf, lobe, rule.residual, points, n[sl], w[sl], int(grid) << refine)
     return out
 
 
@@ -718,14 +859,10 @@ def method_name(material, radiance) -> str:
     source = as_radiance(radiance)
     if spec["type"] in SMOOTH_TYPES:
         return f"mirror-lookup/{spec['type']}"
-    shape = source.env.bitmap.shape[:2] if isinstance(source, BitmapRadiance) else None
     parts = []
-    for lobe in lobes(spec, *(shape or (2, 1))):
-        name = "diffuse" if lobe.alpha is None else f"alpha{lobe.alpha:g}"
-        if shape is None:
-            parts.append(f"{name}:grid")
-        else:
-            parts.append(f"{name}:{lobe.rule}-block{lobe.block}")
+    for lobe in lobes(spec):
+        rule = plan(lobe, source)
+        parts.append(f"{lobe.name}:{rule.rule}" + (f"-{rule.directions.shape[0]}pts" if rule.rule != "grid" else ""))
     return f"glossy-quadrature/{spec['type']}/" + ",".join(parts)
 
 
