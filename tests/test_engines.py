@@ -201,3 +201,79 @@ def test_project_format_then_gate_convention(spec, small_map, tiny, tmp_path, ca
     printed = capsys.readouterr().out
     assert code == 0, printed
     assert "sphere/smallcity L2" in printed and str(small_map) not in printed.split("wrote")[0]
+
+
+# ------------------------------------------------------------------ PointAR and skylibs (conventions of the field)
+
+def _pointar_basis(d):
+    """PointAR's get_batched_basis_at, transcribed (cake-lab/PointAR pyreality/math/spherical_harmonics.py)."""
+    x, y, z = d.T
+    return np.stack([np.full_like(x, 0.282095), 0.488603 * y, 0.488603 * z, 0.488603 * x, 1.092548 * x * y,
+                     1.092548 * y * z, 0.315392 * (3 * z * z - 1), 1.092548 * x * z, 0.546274 * (x * x - y * y)], 1)
+
+
+def _pointar_canvas(height):
+    """PointAR's canvas_equirectangular_panorama directions (H, 2H, 3), transcribed (pyreality/io/canvas.py)."""
+    w = 2 * height
+    i, j = np.meshgrid(np.arange(w), np.arange(height))
+    p = (i / i.max() - 0.5) * 2 * math.pi
+    t = j / j.max() * math.pi
+    d = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], -1)
+
+    def euler(v, rx, ry):
+        c, s = math.cos(rx), math.sin(rx)
+        r_x = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+        c, s = math.cos(ry), math.sin(ry)
+        r_y = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+        return v @ (r_y @ r_x).T
+
+    return euler(euler(d, math.radians(-90), 0.0), 0.0, math.radians(90))
+
+
+def test_pointar_frame_is_its_canvas_and_its_basis_is_ours(coefficients):
+    """PointAR's canvas direction of pixel (i, j) is FRAME @ Mitsuba's direction at the same (u, v) of the
+    canvas' own columns (u = i / (W - 1): column 0 and W - 1 on the seam, as Mitsuba's first and last texels
+    nearly are; p = 2 pi u - pi); its basis evaluates our coefficients,
+    written in its format, to our radiance (to its constants' 6 digits)."""
+    fmt = FORMATS["pointar"]
+    h = 16
+    canvas = _pointar_canvas(h)
+    i, j = np.meshgrid(np.arange(2 * h), np.arange(h))
+    mitsuba = cv.uv_to_direction(i / (2 * h - 1), j / (h - 1))
+    np.testing.assert_allclose(canvas, mitsuba @ fmt.frame.T, atol=1e-12)
+    m = mitsuba.reshape(-1, 3)
+    theirs = _pointar_basis(m @ fmt.frame.T) @ fmt.from_ours(coefficients, "channel-first")
+    ours = sh_basis(m, 2) @ coefficients
+    np.testing.assert_allclose(theirs, ours, rtol=0, atol=2e-6 * np.abs(coefficients).sum())
+
+
+def test_pointar_file_is_channel_major(coefficients):
+    fmt = FORMATS["pointar"]
+    flat = json.loads(fmt.write(coefficients, "channel-first", None))
+    assert len(flat) == 27
+    native = fmt.from_ours(coefficients, "channel-first")
+    np.testing.assert_array_equal(np.array(flat[:9]), native[:, 0])  # all of red first, as from_array reads it
+    for doc in (flat, np.array(flat).reshape(3, 9).tolist(), {"sh": flat}):
+        parsed = fmt.read(json.dumps(doc), "t")
+        np.testing.assert_allclose(fmt.to_ours(parsed.values, parsed.variant), coefficients, atol=1e-12)
+
+
+@pytest.mark.parametrize("degree", [0, 1, 2, 5, 8])
+def test_skylibs_round_trips_any_degree_exactly(rng, degree):
+    fmt = FORMATS["skylibs"]
+    c = rng.normal(size=((degree + 1) ** 2, 3))
+    parsed = fmt.read(fmt.write(c, "cilm", None), "t")
+    assert parsed.variant == "cilm"
+    np.testing.assert_allclose(fmt.to_ours(parsed.values, "cilm"), c, atol=1e-12)
+
+
+def test_skylibs_band_one_is_the_design_notes_mapping(rng):
+    """DESIGN.md 8: ours(y) = C10, ours(z) = -C11, ours(x) = S11 in Mitsuba's frame."""
+    from harness.engines.skylibs import cilm_from_flat
+
+    c = rng.normal(size=(4, 3))
+    cilm = cilm_from_flat(FORMATS["skylibs"].from_ours(c, "cilm"))
+    y, z, x = c[1], c[2], c[3]  # our Y_1,-1 ~ y, Y_1,0 ~ z, Y_1,1 ~ x
+    np.testing.assert_allclose(cilm[:, 0, 1, 0], y, atol=1e-12)
+    np.testing.assert_allclose(-cilm[:, 0, 1, 1], z, atol=1e-12)
+    np.testing.assert_allclose(cilm[:, 1, 1, 1], x, atol=1e-12)

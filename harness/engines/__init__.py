@@ -10,10 +10,11 @@ engine itself writes, and the source they were read from. ``shbench project
 from __future__ import annotations
 
 from ..errors import UserError
-from . import babylon, filament, ours, threejs, unity
+from . import babylon, filament, ours, pointar, skylibs, threejs, unity
 from .base import EngineFormat, Parsed, transform
 
-FORMATS: dict[str, EngineFormat] = {m.FORMAT.name: m.FORMAT for m in (ours, threejs, babylon, filament, unity)}
+FORMATS: dict[str, EngineFormat] = {m.FORMAT.name: m.FORMAT for m in (ours, threejs, babylon, filament, unity,
+                                                                  skylibs, pointar)}
 _ALIASES = {alias: f.name for f in FORMATS.values() for alias in f.aliases}
 NAMES = tuple(FORMATS)
 #: every NAME:VARIANT, the default variant first for each engine

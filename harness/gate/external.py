@@ -39,7 +39,8 @@ CONVENTIONS = engines.NAMES
 THREEJS_FROM_MITSUBA = engines.FORMATS["three.js"].frame
 # cmgen's default output frame (equirect read mirrored, cubemap mirrored back).
 FILAMENT_FROM_MITSUBA = engines.FORMATS["filament"].frame
-ALLOWED_COUNTS = {"ours": None, "three.js": (9,), "filament": (1, 4, 9), "babylon": (9,), "unity": (9,)}
+ALLOWED_COUNTS = {"ours": None, "three.js": (9,), "filament": (1, 4, 9), "babylon": (9,), "unity": (9,),
+                  "pointar": (9,), "skylibs": None}
 
 
 def polynomial_constants(n: int) -> np.ndarray:
