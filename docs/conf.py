@@ -74,3 +74,4 @@ sphinx_gallery_conf = {
 
 nitpicky = False
 suppress_warnings = ["config.cache"]
+smartquotes = False  # "--degree" stays two hyphens, quotes stay straight (CLI text and TOML)
