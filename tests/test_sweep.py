@@ -67,7 +67,8 @@ def test_html_is_self_contained_and_has_every_figure(tiny):
     assert all((tiny.output / unquote(u)).is_file() for u in links if u.startswith("images/"))
     assert "http://" not in page and "https://" not in page
     images = re.findall(r'<img src="data:image/(png|webp);base64,([^"]+)" alt="([^"]*)"', page)
-    assert len(images) >= 6  # the opening figures, each scene's curves, the MC coefficients, the legend
+    assert len(images) >= 5  # the opening figures, each scene's curves, the MC coefficients
+    assert page.count("url(data:image/png;base64,") == 1  # the error colour bar: once, for every legend
     assert len(re.findall(r'<img class="tile" loading="lazy" src="images/', page)) >= 8  # the image grids' tiles
     for kind, data, alt in images:  # plots are PNG
         blob = base64.b64decode(data)

@@ -16,9 +16,8 @@ from ..io_utils import image_stem, write_text_atomic
 from ..sweep.results import read_results_json
 from . import plots, representations, seed_section
 from .data import load_report_data
-from .images import colorbar_png
 from .findings import findings, findings_html
-from .page import _figure, _img, _table, tile_table
+from .page import LEGEND, _figure, _img, _table, legend_style, tile_table
 from .parallel import FigurePool, Shared, drawn, worker_count
 from .summary import markdown, reference_table, summary_table, transport_table
 
@@ -290,7 +289,7 @@ def _page(folder, data, doc, config, scenes, envmaps, all_scenes, images, pool) 
     prov, groups = doc["provenance"], doc.get("groups", {})
     found = findings(data)
     head = [f"<!doctype html><html><head><meta charset='utf-8'><title>shbench: {html.escape(config['name'])}</title>"
-            f"<style>{STYLE}{seed_section.STYLE}</style></head><body>",
+            f"<style>{STYLE}{seed_section.STYLE}{legend_style()}</style></head><body>",
             f"<h1>shbench sweep <code>{html.escape(config['name'])}</code></h1>",
             f"<p class='meta'>{data.n_points} points &middot; {len(data.scenes)} scene(s) &times; {len(envmaps)} envmap(s) "
             f"&middot; degrees {min(config['degrees'])}–{max(config['degrees'])} &middot; GT {config['ground_truth']['spp']} "
@@ -344,7 +343,7 @@ def _page(folder, data, doc, config, scenes, envmaps, all_scenes, images, pool) 
     degrees = config.get("image_degrees") or []
     if degrees:
         parts.append("<h2>Images: GT | SH | error</h2>")
-        parts.append(f"<p>Error heat map legend: {_img(colorbar_png(), 'error colour bar', 260)} &middot; the tiles "
+        parts.append(f"<p>Error heat map legend: {LEGEND} &middot; the tiles "
                      "are the sweep's own files (<code>images/</code>, beside this page), loaded when shown.</p>")
         for degree in sorted({degrees[0], degrees[-1]} | ({2} & set(degrees))):
             grid = _grid_models_envmaps(images, scenes, envmaps, degree)

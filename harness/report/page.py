@@ -35,6 +35,18 @@ def _figure(png: bytes | None, caption: str) -> str:
     return f"<figure>{_img(png, caption)}<figcaption>{html.escape(caption)}</figcaption></figure>"
 
 
+# the error heat maps' colour bar: drawn once, as the background of every legend (the page embeds nothing twice)
+LEGEND = "<span class='legend' role='img' aria-label='error colour bar'></span>"
+
+
+def legend_style() -> str:
+    """CSS giving :data:`LEGEND` the colour bar of :func:`~harness.report.images.error_heatmap`."""
+    from .images import colorbar_png
+
+    return (".legend{display:inline-block;vertical-align:middle;width:256px;height:40px;background:"
+            f"url({_data_uri(colorbar_png())}) no-repeat;background-size:contain}}")
+
+
 IMAGES_URL = "images"  # the sweep's image folder (harness.sweep: IMAGES_DIR), beside report.html
 
 

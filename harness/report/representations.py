@@ -161,8 +161,7 @@ def section(rows, config: dict, images: Path, figures=None) -> str:
 
     ``figures``: a :class:`harness.report.parallel.FigurePool` holding :func:`figure_jobs` (else drawn here).
     """
-    from .page import _figure, _img, _table
-    from .images import colorbar_png
+    from .page import LEGEND, _figure, _table
     from .parallel import drawn
 
     reps = _rep_rows(rows)
@@ -182,7 +181,7 @@ def section(rows, config: dict, images: Path, figures=None) -> str:
                              f"{scene}: error vs floats per channel, per envmap."))
     names = list(dict.fromkeys(r["representation"] for r in reps))
     parts.append(f"<h3>Images per representation</h3><p>Columns: GT, then {html.escape(', '.join(names))}; "
-                 f"error maps below each (legend {_img(colorbar_png(), 'error colour bar', 200)}).</p>")
+                 f"error maps below each (legend {LEGEND}).</p>")
     for scene in dict.fromkeys(r["scene"] for r in reps):
         for env in dict.fromkeys(r["envmap"] for r in reps if r["scene"] == scene):
             base = image_stem(scene, env)
