@@ -18,7 +18,8 @@ import warnings
 from .errors import UserError
 
 INTERRUPTED = "interrupted; finished results are kept"
-COMMANDS = ("project", "envmaps", "render", "sweep", "report", "compare", "bench", "gate", "representations", "scaleout")
+COMMANDS = ("project", "envmaps", "render", "sweep", "report", "compare", "bench", "gate", "representations", "scaleout",
+            "estimate")
 
 
 class _OneLineParser(argparse.ArgumentParser):
