@@ -9,8 +9,10 @@
 
 What it reads: ``results.json`` -> ``figures`` (file names written by the sweep),
 ``results.csv`` rows, ``rotations.csv`` and the image files those name. HDR tiles are embedded
-as RGBE-in-PNG (mantissas | exponents side by side, opaque, so no alpha premultiplication
-touches them) and tone-mapped in the page by :data:`SCRIPT`; nothing is fetched from anywhere.
+once each (:func:`hdr_store`) as RGBE pixels (mantissas | exponents side by side, opaque, so no
+alpha premultiplication touches them) in lossless WebP, and tone-mapped in the page by
+:data:`SCRIPT` (a canvas may read back inline images only); the turntables and envmap figures are
+linked from ``images/`` beside the page. Nothing is fetched from outside the folder.
 """
 
 from __future__ import annotations
