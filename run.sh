@@ -83,6 +83,22 @@ setup_chromium() {
     fi
 }
 
+setup_skylibs() {
+    # skylibs (the Laval HDR datasets' envmap library) needs scipy<1.17, so tests/test_skylibs.py runs it
+    # from a venv of its own. Offline, it warns and those tests skip; under CI=true a failure stops here.
+    local venv=.cache/skylibs-venv
+    "$venv/bin/python" -c "import tools3d.spharm" 2>/dev/null && return 0
+    echo "run.sh: installing skylibs, pyshtools and scipy<1.17 into $venv (log: $VENV/skylibs.log)" >&2
+    if { rm -rf "$venv" && "$PYTHON" -m venv "$venv" &&
+         "$venv/bin/python" -m pip install -q skylibs pyshtools "scipy<1.17"; } > "$VENV/skylibs.log" 2>&1; then
+        return 0
+    fi
+    if [ "${CI:-}" = true ]; then
+        tail -n 20 "$VENV/skylibs.log" >&2; echo "run.sh: error: skylibs venv failed (full log: $VENV/skylibs.log)" >&2; exit 1
+    fi
+    echo "run.sh: warning: no skylibs venv (offline?); tests/test_skylibs.py will skip" >&2
+}
+
 setup() { setup_llvm; setup_python; setup_node; }
 
 build_docs() {
@@ -103,7 +119,7 @@ build_docs() {
 case "${1:-}" in
     setup) setup ;;
     main)  setup; shift; exec "$VENV/bin/shbench" sweep -o reports/latest "$@" ;;
-    test)  setup; setup_chromium; shift; exec "$VENV/bin/python" -m pytest "$@" ;;
+    test)  setup; setup_chromium; setup_skylibs; shift; exec "$VENV/bin/python" -m pytest "$@" ;;
     docs)  setup; shift; build_docs "$@" ;;
     *) echo "usage: bash run.sh {main|test|docs|setup} [extra arguments]" >&2; exit 2 ;;
 esac
