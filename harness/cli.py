@@ -19,7 +19,7 @@ from .errors import UserError
 
 INTERRUPTED = "interrupted; finished results are kept"
 COMMANDS = ("project", "envmaps", "render", "sweep", "report", "compare", "bench", "gate", "representations", "scaleout",
-            "estimate")
+            "estimate", "score")
 
 
 class _OneLineParser(argparse.ArgumentParser):
