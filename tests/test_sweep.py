@@ -30,11 +30,11 @@ def test_csv_has_exactly_the_expected_rows(tiny):
     expected = set()
     for env in TINY["envmaps"]:
         for d in TINY["degrees"]:
-            expected.add(("sphere", env, "quadrature", None, None, None, "none", "unshadowed", d, None))
+            expected.add(("sphere", env, "quadrature", None, None, None, "none", "unshadowed", d, None, "diffuse", None))
             for s in TINY["samplers"]:
                 for seed in TINY["seeds"]:
                     for n in TINY["samples"]:
-                        expected.add(("sphere", env, "mc", s, n, seed, "none", "unshadowed", d, None))
+                        expected.add(("sphere", env, "mc", s, n, seed, "none", "unshadowed", d, None, "diffuse", None))
     keys = [tuple(r[c] for c in IDENTITY) for r in rows]
     assert len(keys) == len(expected) == 2 * 3 * (1 + 2 * 2 * 2)
     assert set(keys) == expected

@@ -29,6 +29,14 @@ def cache_key(inputs: dict) -> str:
     return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()
 
 
+def source_hash(*modules) -> str:
+    """SHA-256 of the source files of ``modules``: any code change is a new cache key."""
+    h = hashlib.sha256()
+    for module in modules:
+        h.update(Path(module.__file__).read_bytes())
+    return h.hexdigest()
+
+
 def array_checksum(arrays: dict) -> str:
     """SHA-256 over the shape and bytes of every array, in name order.
 

@@ -100,7 +100,8 @@ class ReportData:
     """A results folder as the report needs it (see the module docstring)."""
 
     def __init__(self):
-        self.rows: list[dict] = []  # every non-MC row, in file order
+        self.rows: list[dict] = []  # every non-MC diffuse row, in file order
+        self.material_rows: list[dict] = []  # the rows of the material axis (material != "diffuse")
         self.mc = McAggregate()
         self.n_points = 0
         self.scenes: list[str] = []  # every scene with a point, in order of appearance
@@ -150,6 +151,12 @@ class ReportData:
         """Add a batch of row dicts (as :func:`harness.sweep.results.read_csv` gives them)."""
         if not rows:
             return
+        glossy = [r for r in rows if (r.get("material") or "diffuse") != "diffuse"]
+        if glossy:
+            self._add_material_rows(glossy)
+            rows = [r for r in rows if (r.get("material") or "diffuse") == "diffuse"]
+            if not rows:
+                return
         self._count([r["method"] for r in rows], [r["scene"] for r in rows],
                     np.array([r.get("resolved", True) is False for r in rows], bool), [r["envmap"] for r in rows],
                     np.array([r.get("transport", "unshadowed") == "unshadowed" for r in rows], bool))
@@ -170,6 +177,14 @@ class ReportData:
                 return np.full(n, default, object)
             return batch.column(names.index(name)).to_numpy(zero_copy_only=False)
 
+        material = column("material", "diffuse").astype(object)
+        glossy = np.array([m is not None and m != "diffuse" for m in material], bool)
+        if glossy.any():
+            self._add_material_rows(batch.filter(pa.array(glossy)).to_pylist())
+            batch = batch.filter(pa.array(~glossy))
+            n = batch.num_rows
+            if not n:
+                return
         methods = column("method").astype(object)
         resolved = column("resolved", True).astype(object)
         transport = column("transport", "unshadowed").astype(object)
@@ -183,6 +198,17 @@ class ReportData:
             values = {c: np.asarray(column(c, np.nan)[mc], float) for c in MC_VALUES}
             values["resolved"] = np.array([v is not False for v in resolved[mc]], bool)
             self.mc.add_columns(keys, values)
+
+    def _add_material_rows(self, rows: list[dict]) -> None:
+        """Rows of the material axis: counted with the points, kept apart from the diffuse sections' rows."""
+        self.n_points += len(rows)
+        self.unresolved["points"] += len(rows)
+        unresolved = sum(r.get("resolved", True) is False for r in rows)
+        if unresolved:
+            per = self.unresolved["per_method"]
+            per["material"] = per.get("material", 0) + unresolved
+            self.unresolved["total"] += unresolved
+        self.material_rows.extend(rows)
 
     # ------------------------------------------------------------- reading
     def mc_samplers(self) -> list[str]:

@@ -74,7 +74,8 @@ def representation_rows(ctx, unit, config, images: list | None) -> list[dict]:
         row = {"scene": unit.group.scene, "envmap": unit.group.envmap, "method": "representation",
                "sampler": None, "n_samples": None, "seed": None, "window": getattr(rep, "window", "none"),
                "transport": "unshadowed", "degree": getattr(rep, "degree", None) if rep.family == "sh" else None,
-               "representation": rep.name, "floats_per_channel": rep.floats_per_channel,
+               "representation": rep.name, "material": unit.group.material, "glossy_method": None,
+               "floats_per_channel": rep.floats_per_channel,
                "gt_max_depth": judge.max_depth, "reference": judge.kind, "resolved": bool(rgb["resolved"][p])}
         row.update(point_statistics(rgb, lum, p))
         row["negative_fraction"] = float(negative[p])

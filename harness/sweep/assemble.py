@@ -18,7 +18,8 @@ from pathlib import Path
 from .. import __version__
 from .config import SweepConfig
 from .images import IMAGES_DIR, gt_image_name, image_name
-from .plan import Group, Unit
+from .glossy import glossy_gt_image_name
+from .plan import Group, Unit, iter_groups
 from .record import load_unit, merged_rows
 from .results import COLUMNS, ResultsWriter, write_results_json
 
@@ -139,17 +140,21 @@ def seed_figures(config: SweepConfig, out: Path, progress: bool, groups: dict) -
             sh = {d: name for d, name in sh.items() if (images / name).is_file()}
             if (images / gt).is_file() and sh:
                 cells.setdefault(scene, {})[envmap] = {"gt": gt, "sh": sh}
-    gt_images = {}
-    for scene in config.all_scenes:
-        for envmap in config.envmaps_of(scene):
-            group = Group(scene, envmap)
-            depths = (groups.get(group.label) or {}).get("ground_truths") or {str(main): None}
-            gt_images[f"{scene}/{envmap}"] = {str(d): f"{gt_image_name(group, int(d), main)}.png" for d in depths}
+    gt_images, material_gt_images = {}, {}
+    for group in iter_groups(config):
+        if group.material != "diffuse":
+            material_gt_images.setdefault(f"{group.scene}/{group.envmap}", {})[group.material] = \
+                f"{glossy_gt_image_name(group)}.png"
+            continue
+        depths = (groups.get(group.label) or {}).get("ground_truths") or {str(main): None}
+        gt_images[f"{group.scene}/{group.envmap}"] = {str(d): f"{gt_image_name(group, int(d), main)}.png"
+                                                     for d in depths}
     if say:
         say("envmap figures: samples, reconstructions")
     return {"grid": {"scenes": list(config.scenes), "envmaps": list(config.envmaps), "degrees": degrees,
                      "cells": cells},
             "gt_images": gt_images,
+            "material_gt_images": material_gt_images,
             "envmaps": envmap_figures(config, out), "rotations": run_rotations(config, out, progress=say)}
 
 

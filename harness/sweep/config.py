@@ -46,6 +46,14 @@ Example (``configs/default-sweep.toml``)::
     envmaps = ["sunset"]
     degrees = [2, 8]               # default: [max(degrees)]
 
+    [materials]                    # the material axis: glossy materials, judged like the diffuse points
+    names = ["ggx:0.1", "ggx:0.3"] # harness.materials strings, on every scene of materials.scenes
+    scenes = ["sphere"]
+    scene_names = { pokeball = ["plastic:0.2"] }   # more (scene, material) pairs
+    envmaps = []                   # default: every envmap
+    methods = ["zonal", "zonal-frostbite", "zonal-filament", "split-sum", "sh-exact-brdf"]
+    degrees = [0, 2, 4, 8, 16]     # default: all degrees (must be among them)
+
     [report]
     image_degrees = [0, 1, 2, 4, 8]
     perceptual = "quadrature"      # which points get SSIM/FLIP
@@ -62,6 +70,21 @@ comparison is complete). The transfer vectors depend on the scene alone: one
 estimate (cached on disk) serves every envmap. PRT points, and the points of
 a PRT-only scene, get SSIM/FLIP only with ``report.perceptual = "all"`` (FLIP
 costs 0.2-2 s a point on 64^2 HDR images).
+
+Material axis. The points above are Lambertian (``material = "diffuse"``).
+``[materials]`` adds (scene, envmap, material) groups: each glossy material of
+:mod:`harness.materials` on its scenes, with the exact projection's coefficients
+at ``materials.degrees``, shaded by each of ``materials.methods``
+(the ``glossy_method`` column; :mod:`harness.sweep.glossy`): ``zonal``,
+``zonal-frostbite``, ``zonal-filament`` (SH radiance times the GGX lobe's zonal
+coefficients at the reflection vector or a dominant direction, times the DFG
+albedo), ``split-sum`` (the engines' prefiltered map: one point per group, no
+degree) and ``sh-exact-brdf`` (the SH lighting integrated against the exact
+BRDF: the truncation error alone). The single-lobe methods apply to ``ggx`` and
+``mirror``; ``plastic`` (a coat over a diffuse base) gets ``sh-exact-brdf``.
+Convex scenes are judged against the deterministic glossy reference
+(:mod:`harness.render.glossy_reference`), z-tested against Mitsuba; others
+against the progressive Mitsuba GT of that material.
 
 Every key is checked: an unknown key, a wrong type or an out-of-range value is
 a :class:`UserError` naming the key and the file (and the line for TOML syntax).
@@ -87,6 +110,8 @@ PERCEPTUAL = ("none", "quadrature", "first-seed", "all")
 IMAGES = ("shown", "all")
 MAX_SEED_COUNT = 100_000  # `seeds = N`: a count above this is a typo, not a sweep
 TRANSPORTS = ("unshadowed", "shadowed", "interreflected")
+GLOSSY_METHODS = ("zonal", "zonal-frostbite", "zonal-filament", "split-sum", "sh-exact-brdf")
+MATERIAL_GENERIC_METHODS = ("sh-exact-brdf",)  # methods that shade any material, not only one GGX lobe
 PRT_TRANSPORTS = TRANSPORTS[1:]
 
 
@@ -163,6 +188,13 @@ class SweepConfig:
     representations : lighting representations (:mod:`harness.representations` registry names)
         shaded on every (scene, envmap) group of ``scenes`` as well (method ``representation``).
     representation_scenes : the scenes (of ``scenes``) the representations are shaded on; empty: all.
+    material_names : glossy materials (:func:`harness.materials.parse_material` strings, canonical
+        after validation) shaded on every scene of ``material_scenes``; empty: no material axis.
+    material_scenes : scenes of the material axis (need not be among ``scenes``).
+    material_scene_names : ((scene, (material, ...)), ...): further (scene, material) pairs.
+    material_envmaps : envmaps of the material groups (empty: all ``envmaps``).
+    glossy_methods : the shading methods of the material points (see above).
+    material_degrees : degrees of the material points (empty: all ``degrees``).
     sanitize : set NaN/Inf/large negative envmap texels to 0 instead of refusing the map
         (small negative ones, lossy EXR compression noise, are always zeroed).
     """
@@ -200,6 +232,12 @@ class SweepConfig:
     rotation_degrees: tuple[int, ...] = ()
     representations: tuple[str, ...] = ()
     representation_scenes: tuple[str, ...] = ()  # scenes of the representations axis (empty: every scene)
+    material_names: tuple[str, ...] = ()
+    material_scenes: tuple[str, ...] = ()
+    material_scene_names: tuple = ()
+    material_envmaps: tuple[str, ...] = ()
+    glossy_methods: tuple[str, ...] = GLOSSY_METHODS
+    material_degrees: tuple[int, ...] = ()
 
     def __post_init__(self):
         validate(self)
@@ -227,8 +265,36 @@ class SweepConfig:
 
     @property
     def all_scenes(self) -> tuple[str, ...]:
-        """``scenes`` followed by the PRT scenes not among them."""
-        return self.scenes + tuple(s for s in self.prt_scenes if s not in self.scenes)
+        """``scenes`` followed by the PRT scenes, then the material scenes, not among them."""
+        extra = self.prt_scenes + tuple(scene for scene, _ in self.material_pairs)
+        return self.scenes + tuple(dict.fromkeys(s for s in extra if s not in self.scenes))
+
+    @property
+    def material_pairs(self) -> tuple[tuple[str, str], ...]:
+        """Every (scene, material) of the material axis, in plan order (scenes, then their materials)."""
+        pairs = [(scene, name) for scene in self.material_scenes for name in self.material_names]
+        pairs += [(scene, name) for scene, names in self.material_scene_names for name in names]
+        return tuple(dict.fromkeys(pairs))
+
+    @property
+    def materials(self) -> tuple[str, ...]:
+        """``diffuse`` and every glossy material of the sweep, in the order of results.csv."""
+        return ("diffuse",) + tuple(dict.fromkeys(name for _, name in self.material_pairs))
+
+    def glossy_methods_of(self, material: str) -> tuple[str, ...]:
+        """The methods of ``glossy_methods`` that shade ``material`` (single-lobe ones: ggx and mirror)."""
+        from ..materials import parse_material
+
+        kind = parse_material(material).kind
+        if kind == "ggx":
+            return self.glossy_methods
+        if kind == "mirror":  # alpha = 0: every dominant direction is the reflection vector, zonal's own
+            return tuple(m for m in self.glossy_methods if m not in ("zonal-frostbite", "zonal-filament"))
+        return tuple(m for m in self.glossy_methods if m in MATERIAL_GENERIC_METHODS)
+
+    @property
+    def glossy_degrees(self) -> tuple[int, ...]:
+        return self.material_degrees or self.degrees
 
     def envmaps_of(self, scene: str) -> tuple[str, ...]:
         """The envmaps ``scene`` is swept with."""
@@ -261,9 +327,12 @@ class SweepConfig:
 
     def to_dict(self) -> dict:
         doc = json.loads(json.dumps(asdict(self)))
-        for key in ("representations", "representation_scenes", "prt_degrees"):
+        for key in ("representations", "representation_scenes", "prt_degrees", "material_names", "material_scenes",
+                    "material_scene_names", "material_envmaps", "material_degrees"):
             if not doc[key]:  # configs without the axis keep the hash they had before it existed
                 del doc[key]
+        if not (self.material_names or self.material_scene_names) or doc["glossy_methods"] == list(GLOSSY_METHODS):
+            del doc["glossy_methods"]  # configs without the material axis keep the hash they had before it
         if doc["images"] == "shown":  # the default keeps the hash configs had before the key existed
             del doc["images"]
         return doc
@@ -425,6 +494,7 @@ def validate(c: SweepConfig) -> None:
                             f"({', '.join(c.scenes)})")
         checked.append((pair[0], int(pair[1])))
     object.__setattr__(c, "mc_scene_seeds", tuple(sorted(checked)))
+    _validate_materials(c)
     from .rotations import validate_rotations
 
     for key, value in zip(("rotation_angles", "rotation_axis", "rotation_scenes", "rotation_envmaps",
@@ -434,8 +504,40 @@ def validate(c: SweepConfig) -> None:
         object.__setattr__(c, key, value)
 
 
+def _validate_materials(c: SweepConfig) -> None:
+    """The ``[materials]`` keys: material strings made canonical, methods and degrees checked."""
+    from ..materials import parse_material
+
+    def glossy(name, key):
+        material = parse_material(name, source=key)
+        if not material.is_glossy:
+            raise UserError(f"{key} lists {name!r}: the diffuse points are the rest of the sweep; name glossy "
+                            "materials (ggx:ALPHA, roughness:R, mirror, plastic:ALPHA)")
+        return material.name
+
+    names = _names(c.material_names, "materials.names")
+    object.__setattr__(c, "material_names", tuple(dict.fromkeys(glossy(n, "materials.names") for n in names)))
+    object.__setattr__(c, "material_scenes", _names(c.material_scenes, "materials.scenes"))
+    pairs = c.material_scene_names.items() if isinstance(c.material_scene_names, dict) else c.material_scene_names
+    checked = []
+    for pair in pairs:
+        if not (isinstance(pair, (list, tuple)) and len(pair) == 2 and isinstance(pair[0], str)):
+            raise UserError(f"materials.scene_names must map scene names to lists of materials, got {pair!r}")
+        listed = _names(pair[1], f"materials.scene_names.{pair[0]}")
+        checked.append((pair[0], tuple(dict.fromkeys(glossy(n, f"materials.scene_names.{pair[0]}") for n in listed))))
+    object.__setattr__(c, "material_scene_names", tuple(checked))
+    if c.material_names and not c.material_scenes:
+        raise UserError("materials.names is set but materials.scenes is empty: list the scenes to shade them on")
+    object.__setattr__(c, "material_envmaps", _names(c.material_envmaps, "materials.envmaps", c.envmaps))
+    object.__setattr__(c, "glossy_methods", _names(c.glossy_methods, "materials.methods", GLOSSY_METHODS))
+    if (c.material_names or c.material_scene_names) and not c.glossy_methods:
+        raise UserError("materials.methods is empty: list at least one method, e.g. [\"sh-exact-brdf\"]")
+    if c.material_degrees:
+        object.__setattr__(c, "material_degrees", _degree_subset(c.material_degrees, "materials.degrees", c.degrees))
+
+
 _TOP_KEYS = {"representations", "representation_scenes", "name", "envmaps", "scenes", "degrees", "seeds", "quadrature", "mc", "ground_truth", "prt", "report",
-             "sanitize", "rotations"}
+             "sanitize", "rotations", "materials"}
 _TABLE_KEYS = {
     "quadrature": {"enabled", "windows"},
     "prt": {"scenes", "envmaps", "transports", "methods", "windows", "rays", "bounces", "seed", "degrees"},
@@ -443,6 +545,7 @@ _TABLE_KEYS = {
     "ground_truth": {f.name for f in fields(GroundTruthConfig)},
     "report": {"image_degrees", "perceptual", "images"},
     "rotations": {"angles", "axis", "scenes", "envmaps", "degrees"},
+    "materials": {"names", "scenes", "scene_names", "envmaps", "methods", "degrees"},
 }
 
 
@@ -503,6 +606,16 @@ def from_dict(doc: dict, source: str = "config") -> SweepConfig:
     for key in ("angles", "axis", "scenes", "envmaps", "degrees"):
         if key in doc.get("rotations", {}):
             kwargs[f"rotation_{key}"] = doc["rotations"][key]
+    materials = doc.get("materials", {})
+    if "scene_names" in materials and not isinstance(materials["scene_names"], dict):
+        raise UserError(f"{source}: materials.scene_names must be a table of scene = [materials], e.g. "
+                        f"{{ pokeball = [\"plastic:0.2\"] }}, got {materials['scene_names']!r}")
+    for key, field_name in (("names", "material_names"), ("scenes", "material_scenes"),
+                            ("scene_names", "material_scene_names"), ("envmaps", "material_envmaps"),
+                            ("methods", "glossy_methods"), ("degrees", "material_degrees")):
+        if key in materials:
+            value = materials[key]
+            kwargs[field_name] = tuple(value.items()) if isinstance(value, dict) else value
     try:
         return SweepConfig(**kwargs)
     except UserError as error:

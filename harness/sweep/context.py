@@ -70,7 +70,7 @@ class GroupContext:
     exact: np.ndarray  # quadrature coefficients at max degree ((L+1)^2, 3)
     exposure: float
     noise: dict
-    transfer: object  # harness.render.transfer.Transfer of the G-buffer's covered pixels
+    transfer: object  # harness.render.transfer.Transfer of the G-buffer's covered pixels (None: material groups)
     judged: np.ndarray  # which of those pixels are also fully covered in the GT (the metric mask)
     seconds: dict = field(default_factory=dict)
     judges: dict = field(default_factory=dict)  # max_depth -> Judge
@@ -136,11 +136,14 @@ def prepare_group(group: Group, config: SweepConfig) -> GroupContext:
     t = time.perf_counter()
     g = config.ground_truth
     spec = load_scene(group.scene).with_resolution(g.resolution)
+    glossy = group.material != "diffuse"
+    if glossy:  # a group of the material axis: the scene with its material, judged unshadowed only
+        spec = spec.with_material(group.material)
     env = spec.light(load_environment(group.envmap, sanitize=config.sanitize))
     assets = build_assets(spec)
     seconds["load"] = time.perf_counter() - t
     t = time.perf_counter()
-    transports = config.transports_of(group.scene, group.envmap)
+    transports = ("unshadowed",) if glossy else config.transports_of(group.scene, group.envmap)
     depths = list(dict.fromkeys([g.max_depth] + [config.gt_max_depth(tr) for tr in transports]))
     gts = {d: render_ground_truth(assets, env, GroundTruthSettings(spp=g.spp, sampler=g.sampler, seed=g.seed,
                                                                    max_depth=d, variant=g.variant))
@@ -161,7 +164,7 @@ def prepare_group(group: Group, config: SweepConfig) -> GroupContext:
     exact = project(env, config.max_degree).values
     seconds["projection"] = time.perf_counter() - t
     t = time.perf_counter()
-    transfers = {"unshadowed": unshadowed_transfer(gbuffer, config.max_degree)}
+    transfers = {} if glossy else {"unshadowed": unshadowed_transfer(gbuffer, config.max_degree)}
     seconds["transfer"] = time.perf_counter() - t
     for transport in transports[1:]:
         t = time.perf_counter()
@@ -173,7 +176,7 @@ def prepare_group(group: Group, config: SweepConfig) -> GroupContext:
     if reference is not None:  # the floor the unshadowed points are judged with: the reference's own accuracy
         noise.update(gt_noise_rel_rmse=reference.accuracy, mitsuba_noise_rel_rmse=main.noise["gt_noise_rel_rmse"])
     return GroupContext(group, env, spec, main.gt, gbuffer, main.mask, exact, default_exposure(main.gt.image, main.mask),
-                        noise, transfers["unshadowed"], main.judged, seconds, judges, transfers,
+                        noise, transfers.get("unshadowed"), main.judged, seconds, judges, transfers,
                         reference=reference, reference_info=reference_info, assets=assets)
 
 
@@ -188,13 +191,10 @@ REFERENCE_CACHE_FORMAT = 1
 
 
 def _source_hash(*modules) -> str:
-    """SHA-256 of the source files of ``modules``: any code change is a new cache key."""
-    import hashlib
+    """SHA-256 of the source files of ``modules`` (:func:`harness.render.cache.source_hash`)."""
+    from ..render.cache import source_hash
 
-    h = hashlib.sha256()
-    for module in modules:
-        h.update(Path(module.__file__).read_bytes())
-    return h.hexdigest()
+    return source_hash(*modules)
 
 
 def cached_reference_image(gbuffer, env, assets):
@@ -250,18 +250,27 @@ def cached_reference_image(gbuffer, env, assets):
 def exact_judge(gbuffer, env, mitsuba: Judge, why: str, assets) -> tuple[Judge, dict]:
     """The exact-reference judge of a convex group, and its record with the z-test against Mitsuba.
 
-    The reference (:func:`harness.render.reference.reference_image`) is
-    evaluated at the G-buffer's sub-samples, like the SH images it judges.
+    The reference (:func:`harness.render.reference.reference_image`, or for a
+    glossy material :func:`harness.render.glossy_reference.cached_glossy_reference_image`)
+    is evaluated at the G-buffer's sub-samples, like the SH images it judges.
     Mitsuba stays the arbiter: ``z_vs_mitsuba`` is the debiased z of the
     reference against the Mitsuba GT of the same pixels (|z| small: they
     agree within the GT's noise).
     """
     from ..metrics import error_statistics_batch
 
-    ref = cached_reference_image(gbuffer, env, assets)
+    material = assets.spec.material
+    if material.is_glossy:
+        from ..render.glossy_reference import cached_glossy_reference_image
+
+        ref = cached_glossy_reference_image(gbuffer, env, material, assets)
+    else:
+        ref = cached_reference_image(gbuffer, env, assets)
     y = ref.pixels[mitsuba.judged]
     # the z-test where the sub-sample mean is Mitsuba's box-filtered pixel (no crease or albedo edge inside)
     tested = ref.continuous[mitsuba.judged]
+    if not tested.any():  # no smooth pixel at this resolution: test them all (the record says how many)
+        tested = np.ones_like(tested)
     check = error_statistics_batch(mitsuba.y[tested], y[tested][..., None], mitsuba.var[tested])
     info = {"used": True, "convex": why, "method": ref.method, "accuracy": float(ref.accuracy_rel_rmse),
             "seconds": float(ref.seconds), "cache_hit": ref.cache_hit, "z_vs_mitsuba": _finite(check["debiased_z"][0]),

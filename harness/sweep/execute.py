@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass
 from .. import backend
 from .config import SweepConfig
 from .context import prepare_group
+from .glossy import glossy_group_images, glossy_rows
 from .images import group_images
 from .plan import Group, Unit
 from .points import run_unit
@@ -35,12 +36,12 @@ def compute_group(group: Group, units: list[Unit], config: SweepConfig):
     t = time.perf_counter()
     refine_ground_truths(ctx, config)
     ctx.seconds["progressive_ground_truth"] = time.perf_counter() - t
-    extra = group_images(ctx)
+    extra = group_images(ctx) if group.material == "diffuse" else glossy_group_images(ctx)
     for unit in units:
         t = time.perf_counter()
         images = list(extra)
         extra = []
-        rows = run_unit(ctx, unit, config, images)
+        rows = (run_unit if unit.glossy_method is None else glossy_rows)(ctx, unit, config, images)
         doc = {"unit_id": unit.unit_id, "config_hash": config_hash, "unit": asdict(unit),
                "seconds": time.perf_counter() - t, "group": ctx.info(), "rows": rows}
         yield UnitResult(unit, doc, images)

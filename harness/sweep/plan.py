@@ -1,7 +1,9 @@
-"""A sweep expanded into work units: one (scene, envmap) group and one coefficient source each.
+"""A sweep expanded into work units: one (scene, envmap, material) group and one coefficient source each.
 
 A *group* shares one G-buffer, one exact projection and its ground truths
-(one per ``max_depth`` its transports are judged against). A *unit* is one
+(one per ``max_depth`` its transports are judged against). The groups of the
+material axis (``[materials]``) hold one glossy material each, and a unit per
+glossy method (``Unit.glossy_method``) over the exact projection's coefficients. A *unit* is one
 coefficient source inside a group - quadrature with one window, or one MC
 (sampler, seed) - shaded with one transport (unshadowed SH, shadowed or
 interreflected PRT), and yields a row per degree (and per sample count for
@@ -20,15 +22,18 @@ from dataclasses import dataclass
 
 from .config import SweepConfig
 
+DEGREE_FREE_METHODS = ("split-sum",)  # glossy methods that read the envmap, not its SH: one point a group
+
 
 @dataclass(frozen=True, slots=True)
 class Group:
     scene: str
     envmap: str
+    material: str = "diffuse"  # a canonical harness.materials string
 
     @property
     def label(self) -> str:
-        return f"{self.scene} / {self.envmap}"
+        return f"{self.scene} / {self.envmap}" + ("" if self.material == "diffuse" else f" / {self.material}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,11 +44,14 @@ class Unit:
     sampler: str | None = None
     seed: int | None = None
     transport: str = "unshadowed"  # "unshadowed" | "shadowed" | "interreflected"
+    glossy_method: str | None = None  # material groups: harness.sweep.config.GLOSSY_METHODS
 
     @property
     def unit_id(self) -> str:
         text = (f"{self.group.scene}|{self.group.envmap}|{self.method}|{self.window}|{self.sampler}|{self.seed}"
                 f"|{self.transport}")
+        if self.group.material != "diffuse":  # diffuse units keep the ids they had before materials
+            text += f"|{self.group.material}|{self.glossy_method}"
         return hashlib.sha256(text.encode()).hexdigest()[:20]
 
     @property
@@ -56,16 +64,26 @@ class Unit:
         what = (f"quadrature/{self.window}" if self.method == "quadrature" else "representations"
                 if self.method == "representation" else f"mc/{self.sampler}/seed {self.seed}")
         via = "" if self.transport == "unshadowed" else f" ({self.transport} PRT)"
+        if self.glossy_method is not None:
+            what = self.glossy_method
         return f"{self.group.label}: {what}{via}"
 
 
 def iter_groups(config: SweepConfig) -> Iterator[Group]:
-    """The (scene, envmap) groups of ``config`` in plan order (every one has at least one unit)."""
+    """The groups of ``config`` in plan order (every one has at least one unit)."""
     for scene in config.all_scenes:
         for envmap in config.envmaps_of(scene):
             group = Group(scene, envmap)
             if next(iter_group_units(config, group), None) is not None:
                 yield group
+    yield from iter_material_groups(config)
+
+
+def iter_material_groups(config: SweepConfig) -> Iterator[Group]:
+    """The (scene, envmap, material) groups of the material axis, after the diffuse groups."""
+    for scene, material in config.material_pairs:
+        for envmap in config.material_envmaps or config.envmaps:
+            yield Group(scene, envmap, material)
 
 
 def iter_group_units(config: SweepConfig, group: Group) -> Iterator[Unit]:
@@ -75,6 +93,10 @@ def iter_group_units(config: SweepConfig, group: Group) -> Iterator[Unit]:
     coefficients are computed once and shaded by each transfer.
     """
     scene, envmap = group.scene, group.envmap
+    if group.material != "diffuse":
+        for method in config.glossy_methods_of(group.material):
+            yield Unit(group, "quadrature", "none", glossy_method=method)
+        return
     if config.quadrature:
         for window in config.windows:
             for t in config.transports_of(scene, envmap, "quadrature", window):
@@ -96,6 +118,8 @@ def iter_units(config: SweepConfig) -> Iterator[Unit]:
     for scene in config.all_scenes:
         for envmap in config.envmaps_of(scene):
             yield from iter_group_units(config, Group(scene, envmap))
+    for group in iter_material_groups(config):
+        yield from iter_group_units(config, group)
 
 
 def plan(config: SweepConfig) -> list[Unit]:
@@ -106,6 +130,8 @@ def plan(config: SweepConfig) -> list[Unit]:
 def rows_of(unit: Unit, config: SweepConfig) -> int:
     """How many rows (points) ``unit`` yields: a degree each (quadrature), a (sample count, MC degree)
     each (MC), a representation each."""
+    if unit.glossy_method is not None:
+        return 1 if unit.glossy_method in DEGREE_FREE_METHODS else len(config.glossy_degrees)
     if unit.method == "quadrature":
         return len(config.degrees)
     if unit.method == "mc":
@@ -124,20 +150,23 @@ def count_points(config: SweepConfig) -> tuple[int, int]:
 
 def iter_points(config: SweepConfig) -> Iterator[tuple]:
     """The identity of every point, lazily, in plan order: (scene, envmap, method, sampler, n_samples,
-    seed, window, transport, degree, representation) -- results.csv's identity columns
-    (:data:`harness.sweep.results.IDENTITY`); the rows a sweep writes are these, sorted."""
+    seed, window, transport, degree, representation, material, glossy_method) -- results.csv's identity
+    columns (:data:`harness.sweep.results.IDENTITY`); the rows a sweep writes are these, sorted."""
     for unit in iter_units(config):
         g = unit.group
         if unit.method == "representation":
             for name in config.representations:
-                yield (g.scene, g.envmap, unit.method, None, None, None, unit.window, unit.transport, None, name)
+                yield (g.scene, g.envmap, unit.method, None, None, None, unit.window, unit.transport, None, name,
+                       g.material, None)
             continue
         counts = config.samples if unit.method == "mc" else (None,)
         degrees = config.mc_degrees if unit.method == "mc" else config.degrees
+        if unit.glossy_method is not None:
+            degrees = (None,) if unit.glossy_method in DEGREE_FREE_METHODS else config.glossy_degrees
         for n in counts:
             for degree in degrees:
                 yield (g.scene, g.envmap, unit.method, unit.sampler, n, unit.seed, unit.window, unit.transport,
-                       degree, None)
+                       degree, None, g.material, unit.glossy_method)
 
 
 def groups_of(units) -> list[Group]:

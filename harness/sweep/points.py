@@ -211,7 +211,8 @@ def unit_rows(ctx: GroupContext, unit: Unit, config: SweepConfig, images: list |
         row = {"scene": unit.group.scene, "envmap": unit.group.envmap, "method": unit.method,
                "sampler": unit.sampler, "n_samples": n_samples, "seed": unit.seed, "window": unit.window,
                "transport": unit.transport, "degree": degree, "gt_max_depth": judge.max_depth,
-               "representation": None, "floats_per_channel": n_coefficients(degree),
+               "representation": None, "material": unit.group.material, "glossy_method": None,
+               "floats_per_channel": n_coefficients(degree),
                "reference": judge.kind, "resolved": bool(rgb["resolved"][p])}
         row.update(point_statistics(rgb, lum, p))
         row["negative_fraction"] = float(negative[p])

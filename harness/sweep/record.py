@@ -133,8 +133,8 @@ def merged_rows(out: Path, units: list[Unit], config: SweepConfig):
         yield row
 
 
-SORT_COLUMNS = ("scene", "envmap", "method", "representation", "transport", "window", "sampler", "seed",
-                "n_samples", "degree")  # what sort_key reads
+SORT_COLUMNS = ("scene", "envmap", "material", "glossy_method", "method", "representation", "transport", "window",
+                "sampler", "seed", "n_samples", "degree")  # what sort_key reads
 
 
 def sort_key(row: dict, config: SweepConfig):
@@ -153,14 +153,21 @@ def sort_key_function(config: SweepConfig):
     windows = {"quadrature": {w: i for i, w in enumerate(config.windows)},
                "mc": {w: i for i, w in enumerate(config.mc_windows)}}
     representations = {name: i for i, name in enumerate(getattr(config, "representations", ()))}
+    pairs = {pair: i for i, pair in enumerate(config.material_pairs)}
+    glossy = {name: i for i, name in enumerate(config.glossy_methods)}
 
     def key(row: dict) -> tuple:
         method = row["method"]
+        scene, envmap = scenes[row["scene"]], envmaps[row["envmap"]]
+        material = row.get("material") or "diffuse"
+        if material != "diffuse":  # the material groups come after every diffuse group, in plan order
+            degree = row["degree"]
+            return (1, pairs[row["scene"], material], envmap, glossy[row["glossy_method"]],
+                    -1 if degree is None else degree)
         if method == "representation":
-            return (scenes[row["scene"]], envmaps[row["envmap"]], 0, 2, representations[row["representation"]],
-                    0, 0, 0, 0)
+            return (0, scene, envmap, 0, 2, representations[row["representation"]], 0, 0, 0, 0)
         quadrature = method == "quadrature"
-        return (scenes[row["scene"]], envmaps[row["envmap"]], transports[row.get("transport") or "unshadowed"],
+        return (0, scene, envmap, transports[row.get("transport") or "unshadowed"],
                 0 if quadrature else 1, windows["quadrature" if quadrature else "mc"][row["window"]],
                 samplers.get(row["sampler"], -1), row["seed"] if row["seed"] is not None else -1,
                 row["n_samples"] or 0, row["degree"])

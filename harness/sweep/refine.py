@@ -6,11 +6,15 @@ import math
 
 from .config import SweepConfig
 from .context import GroupContext, mitsuba_judge
-from .plan import Group, Unit
+from .glossy import glossy_rows
+from .plan import Group, Unit, iter_group_units
 from .points import unit_rows
 
 
 def _quadrature_units(group: Group, config: SweepConfig) -> list[Unit]:
+    """The units whose errors the GT must resolve: the quadrature's (a material group: every glossy unit)."""
+    if group.material != "diffuse":
+        return list(iter_group_units(config, group))
     if not config.quadrature:
         return []
     return [Unit(group, "quadrature", window, transport=t) for window in config.windows
@@ -44,7 +48,8 @@ def refine_ground_truths(ctx: GroupContext, config: SweepConfig) -> None:
             continue
         steps = []
         while True:
-            errors = [r["rel_rmse_debiased"] for u in mine for r in unit_rows(ctx, u, config, None, probe=True)]
+            errors = [r["rel_rmse_debiased"] for u in mine
+                      for r in (unit_rows if u.glossy_method is None else glossy_rows)(ctx, u, config, None, probe=True)]
             errors = [e for e in errors if e is not None]
             smallest = min(errors) if errors else 0.0
             floor = judge.noise["gt_noise_rel_rmse"]

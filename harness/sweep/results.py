@@ -43,6 +43,15 @@ representation of a ``method = representation`` point (the registry of
 and ``floats_per_channel`` its storage per colour channel; SH points record
 (degree + 1)^2 there.
 
+Materials (issue 29): ``material`` is the surface's :mod:`harness.materials`
+string (``diffuse`` for every point outside ``[materials]``), ``glossy_method``
+how a glossy point was shaded (:data:`harness.sweep.config.GLOSSY_METHODS`;
+empty for diffuse points), ``degree`` empty for ``split-sum`` (it reads the
+envmap, not its SH). ``rel_rmse_vs_sh_exact``: zonal points only, the
+relative RMSE of the point's image against the ``sh-exact-brdf`` image of the
+same degree (the lighting truncated alike): the part of the error that the
+zonal approximation adds to truncation.
+
 Files written before the transport axis (no ``transport`` column) read as
 ``unshadowed``; files without the resolution columns get them computed from
 ``debiased_z`` and ``mse_debiased_stderr`` (``reference`` = ``mitsuba``).
@@ -73,7 +82,7 @@ from ..io_utils import atomic_path, write_json_atomic, write_text_atomic
 RESULTS_API_VERSION = 2
 READABLE_API_VERSIONS = (1, 2)
 IDENTITY = ("scene", "envmap", "method", "sampler", "n_samples", "seed", "window", "transport", "degree",
-            "representation")
+            "representation", "material", "glossy_method")
 METRICS = (
     "rmse", "rel_rmse", "rel_mse", "mae", "max_error", "psnr",
     "rel_rmse_debiased", "rel_rmse_upper", "mse_debiased", "mse_debiased_stderr", "debiased_z", "gt_noise_rel_rmse",
@@ -81,13 +90,15 @@ METRICS = (
     "luminance_rel_rmse", "luminance_rel_rmse_debiased", "ssim", "flip",
     "negative_fraction", "sphere_negative_fraction", "sphere_min_irradiance_rel",
     "coeff_rel_error", "radiance_rel_l2", "window_strength", "transfer_noise_rel_rmse", "interreflected_gt_rel_rmse_debiased",
+    "rel_rmse_vs_sh_exact",
 )
 INFO = ("gt_max_depth", "reference", "resolved", "floats_per_channel")
 COLUMNS = IDENTITY + INFO + METRICS
 INTEGER_COLUMNS = ("n_samples", "seed", "degree", "gt_max_depth", "floats_per_channel")
 BOOLEAN_COLUMNS = ("resolved",)
 # columns added after files were written: (column, value of old files)
-MIGRATIONS = (("transport", "unshadowed"), ("representation", None), ("floats_per_channel", None))
+MIGRATIONS = (("transport", "unshadowed"), ("representation", None), ("floats_per_channel", None),
+              ("material", "diffuse"), ("glossy_method", None))
 
 
 def _format(value) -> str:
