@@ -21,8 +21,8 @@ Bundled:
 ``stylelight``
     StyleLight's published evaluation (Wang et al. 2022, reused by
     DiffusionLight), as far as it is published: both maps resized to
-    256 x 128 (block average where the sizes divide, else bilinear samples of
-    the map's radiance function at the new texel positions); three spheres
+    256 x 128 (a box filter: the block average where the sizes divide,
+    :func:`resize_environment`); three spheres
     with Mitsuba's ``principled`` BSDF and base colour 0.8 (Blender's
     default: the published table names no other): "diffuse" (metallic 0,
     specular 0.5, roughness 0.364), "matte silver" (metallic 1, roughness
@@ -198,9 +198,9 @@ class Protocol:
                  "per pixel (a pixel is their mean, which approximates Mitsuba's box filter).",
                  "- Lighting: " + ("used as given (any size), Mitsuba's envmap convention (bilinear, row j at "
                                    "θ = πj/(H−1))." if self.envmap_size is None else
-                                   f"both maps resized to {self.envmap_size[0]} × {self.envmap_size[1]} (block "
-                                   "average where the sizes divide, else bilinear samples of the map's radiance "
-                                   "at the new texel positions)."),
+                                   f"both maps resized to {self.envmap_size[0]} × {self.envmap_size[1]} (a box "
+                                   "filter: the block average where the sizes divide, else the mean of the map's "
+                                   "bilinear radiance over each new texel's spacing)."),
                  "- Spheres: " + "; ".join(f"`{s.name}` ({s.label}): {s.text()}" for s in self.spheres) + ".",
                  "- References: deterministic, noise-free (exact irradiance for a diffuse sphere, the glossy "
                  "quadrature of Mitsuba's own bsdf.eval for glossy lobes, the reflected lookup for a mirror), for "
@@ -238,7 +238,13 @@ def get_protocol(name: str) -> Protocol:
 
 
 def resize_environment(env, width: int, height: int):
-    """``env`` at ``width`` x ``height`` texels (block average when the sides divide, else bilinear samples)."""
+    """``env`` at ``width`` x ``height`` texels: a box filter of the map's radiance at the new texel spacing.
+
+    Where the sides divide, the block average of the texels (``cv2.INTER_AREA``'s
+    result); else the mean of k x k samples of the bilinear radiance function
+    spread over each new texel's spacing (k = the ceiling of the size ratio,
+    rows clipped at the poles), Mitsuba's texel positions on both sides.
+    """
     from ..conventions import column_u, row_v, uv_to_direction
     from ..envmap.environment import Environment
 
@@ -248,9 +254,17 @@ def resize_environment(env, width: int, height: int):
         fx, fy = env.width // width, env.height // height
         bitmap = env.bitmap.astype(np.float64).reshape(height, fy, width, fx, 3).mean(axis=(1, 3))
     else:
-        u, v = np.meshgrid(column_u(width), row_v(height), indexing="xy")
-        local = uv_to_direction(u.ravel(), v.ravel())
-        bitmap = env.eval(local @ np.asarray(env.to_world, np.float64).T).reshape(height, width, 3)
+        k = max(1, math.ceil(max(env.width / width, env.height / height)))
+        offsets = (np.arange(k) + 0.5) / k - 0.5
+        bitmap = np.zeros((height, width, 3))
+        rotation = np.asarray(env.to_world, np.float64)
+        for a in offsets:
+            for b in offsets:
+                u, v = np.meshgrid(column_u(width) + a / width, np.clip(row_v(height) + b / max(1, height - 1), 0, 1),
+                                   indexing="xy")
+                local = uv_to_direction(np.mod(u.ravel(), 1.0), v.ravel())
+                bitmap += env.eval(local @ rotation.T).reshape(height, width, 3)
+        bitmap /= k * k
     return Environment(np.ascontiguousarray(bitmap, dtype=np.float32), env.to_world, env.name, env.source)
 
 

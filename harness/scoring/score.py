@@ -103,8 +103,8 @@ def score_group(group: TruthGroup, units, config: ScoreConfig):
                 loaded.append((p, predictions_module.load_sh(p.path, config.convention)))
             else:
                 loaded.append((p, predictions_module.load_envmap(p.path)))
-        except UserError as error:
-            errors.append(f"{p.name}: {error}")
+        except UserError as error:  # bad input stops the run (exit 2), naming the file
+            raise UserError(f"prediction {p.name}: {error}") from None
     degrees = [x.degree for _, x in loaded if not hasattr(x, "bitmap")]
     projection = project(scene_env, max([2] + degrees)).values if degrees else None
     transfers = {}
