@@ -373,6 +373,12 @@ def _shown(r) -> float | None:
 
 def _overview_png(fig) -> bytes:
     _plain_log_labels(fig)
+    from matplotlib.ticker import LogLocator
+
+    for ax in fig.axes:  # under two decades, decades alone leave one or two labels: add 2 and 5
+        lo, hi = ax.get_ylim()
+        if ax.get_yscale() == "log" and lo > 0 and math.log10(hi / lo) < 2:
+            ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
     fig.subplots_adjust(left=0.11, right=0.73, bottom=0.14, top=0.90)
     return figure_png(fig, dpi=OVERVIEW_DPI)
 
