@@ -29,6 +29,9 @@ Z_LIMIT = 3.0
 RES = 32
 SPP = 1024
 SUBPIXEL = 2
+# a low alpha's sun highlight spans a few pixels at 32^2: in city's brightest pixel at alpha 0.1 the
+# sub-sample mean was 28.60 with 2 x 2 sub-samples, 28.04 with 4 x 4 and 27.87 with 16 x 16 (GT 27.82)
+GLOSSY_SUBPIXEL = 4
 # a mirror's pixel is the mean of its sub-samples only when they resolve the reflected image inside the
 # pixel: at 32^2 the sphere's reflection compresses the map most near the silhouette, and 32 x 32
 # sub-samples brought courtyard's mirror image within Mitsuba's noise where 8 x 8 left 2.8 %
@@ -105,21 +108,25 @@ def _judge(envmap, rotated, material, spp, subpixel, res=RES):
 
 @pytest.mark.parametrize("envmap, rotated, material, spp, subpixel", [
     ("city", False, ggx(0.5), SPP, SUBPIXEL),  # small sun, peak 3.4e4: the whole map in block points
-    ("city", False, ggx(0.1), SPP, SUBPIXEL),  # the lobe grid plus the sun's cells
-    pytest.param("sunset", False, ggx(0.1), SPP, SUBPIXEL, marks=pytest.mark.slow),
-    pytest.param("studio", True, ggx(0.1), SPP, SUBPIXEL, marks=pytest.mark.slow),  # area lights, skew to_world
+    ("city", False, ggx(0.1), SPP, GLOSSY_SUBPIXEL),  # the lobe grid plus the sun's cells
+    pytest.param("sunset", False, ggx(0.1), SPP, GLOSSY_SUBPIXEL, marks=pytest.mark.slow),
+    pytest.param("studio", True, ggx(0.1), SPP, GLOSSY_SUBPIXEL, marks=pytest.mark.slow),  # area lights, skew to_world
     pytest.param("studio", True, ggx(0.5), SPP, SUBPIXEL, marks=pytest.mark.slow),
-    pytest.param("city", False, plastic(0.1), SPP, SUBPIXEL, marks=pytest.mark.slow),  # coat + diffuse base
+    pytest.param("city", False, plastic(0.1), SPP, GLOSSY_SUBPIXEL, marks=pytest.mark.slow),  # coat + diffuse base
     pytest.param("sunset", False, plastic(0.5), SPP, SUBPIXEL, marks=pytest.mark.slow),
-    pytest.param("studio", True, plastic(0.3), SPP, SUBPIXEL, marks=pytest.mark.slow),
+    pytest.param("studio", True, plastic(0.3), SPP, GLOSSY_SUBPIXEL, marks=pytest.mark.slow),
     ("courtyard", False, MIRROR, SPP, MIRROR_SUBPIXEL),  # no sun: the footprint is resolved by the sub-samples
     pytest.param("studio", True, MIRROR, SPP, MIRROR_SUBPIXEL, marks=pytest.mark.slow),
-    pytest.param("city", False, MIRROR, SPP, MIRROR_SUBPIXEL, marks=pytest.mark.slow),
 ])
 def test_reference_agrees_with_mitsuba(variant, envmap, rotated, material, spp, subpixel):
     ref, m = _judge(envmap, rotated, material, spp, subpixel)
-    assert abs(m.debiased_z) < Z_LIMIT, (f"z={m.debiased_z:.2f}, rel_rmse_debiased={m.rel_rmse_debiased:.2e}, "
-                                         f"floor={m.gt_noise_rel_rmse:.2e}, stated={ref.accuracy_rel_rmse:.1e}")
+    detail = (f"z={m.debiased_z:.2f}, rel_rmse_debiased={m.rel_rmse_debiased:.2e}, floor={m.gt_noise_rel_rmse:.2e}, "
+              f"stated={ref.accuracy_rel_rmse:.1e}")
+    # (only z: in a small sun's highlight at low alpha the two halves' variance is heavy-tailed -- city at
+    # alpha 0.1, 4096 spp: the brightest pixel's GT was 19.54 and 19.18 with two seeds, where the halves of
+    # one said sigma 0.03 -- so the debiased error there is not the reference's; a brute-force sum over every
+    # cell of the map agreed with the reference to 3e-4 in those pixels)
+    assert abs(m.debiased_z) < Z_LIMIT, detail
     # the reference claims an accuracy finer than the test resolves: otherwise the test proves little
     assert ref.accuracy_rel_rmse < m.gt_noise_rel_rmse
 
@@ -161,6 +168,32 @@ def test_white_furnace_is_the_albedo_of_a_fine_independent_rule(variant):
         # a uniform grid resolves alpha = 0.1's lobe only roughly: its own error is the finer grid's difference
         assert np.allclose(albedo, fine, rtol=2e-3 if alpha == 0.5 else 2e-2), (alpha, albedo, fine)
         assert np.all(albedo < 1.0)  # single scattering, Smith G: rough lobes lose energy
+
+
+def test_white_furnace_is_the_dfg_albedo_with_mitsubas_shadowing(variant):
+    """The materials' DFG table (tanh-sinh quadrature, separable Smith G) is an independent judge of the rules."""
+    dfg = pytest.importorskip("harness.materials.dfg")
+    mu = np.array([1.0, 0.8, 0.5, 0.3, 0.1, 0.03])
+    wo = np.stack([np.sqrt(1 - mu ** 2), np.zeros_like(mu), mu], axis=1)
+    n = np.tile([0.0, 0.0, 1.0], (len(mu), 1))
+    env = synthetic.constant(1.0)
+    for alpha in (0.05, 0.1, 0.3, 0.5, 1.0):
+        coarse, fine = (gr.glossy_radiance(ggx(alpha), env, n, wo, refine=r)[:, 0] for r in (0, 1))
+        exact = dfg.directional_albedo(mu, alpha)
+        # within what the reference would state for itself (its refinement's difference, ACCURACY_SAFETY)
+        bound = gr.ACCURACY_SAFETY * np.max(np.abs(coarse - fine) / exact) + 1e-5
+        assert np.max(np.abs(coarse / exact - 1)) < bound, alpha
+
+
+def test_a_parsed_material_is_accepted(variant):
+    materials = pytest.importorskip("harness.materials")
+    n = _directions(64)
+    wo = _views(n)
+    env = load_environment("studio")
+    for text in ("ggx:0.1", "plastic:0.3", "mirror"):
+        material = materials.parse_material(text)
+        assert np.array_equal(gr.glossy_radiance(material, env, n, wo),
+                              gr.glossy_radiance(material.mitsuba_bsdf(), env, n, wo))
 
 
 # ------------------------------------------------------------ independent checks

@@ -6,64 +6,97 @@ same per-pixel mean, as the exact irradiance reference,
 
     I(x, wo) = int_{H^2(n)} L(wi) f(wi, wo) (n . wi) dwi        [W m^-2 sr^-1]
 
-with ``n`` the G-buffer's shading normal, ``wo = -ray direction`` (from the
-camera origin to the hit point), ``f cos`` *Mitsuba's own* ``bsdf.eval`` of the
-material's BSDF (so the integrand is exactly what Mitsuba's path tracer
-integrates), and ``L`` a pluggable radiance function of world directions:
+with ``n`` the G-buffer's shading normal, ``wo`` the unit direction from the
+hit point to the camera origin (minus the sub-sample's ray direction), ``f cos``
+*Mitsuba's own* ``bsdf.eval`` of the material's BSDF in the project's Dr.Jit
+variant (so the integrand is exactly what Mitsuba's path tracer integrates),
+and ``L`` a pluggable radiance function of world directions:
 :class:`BitmapRadiance`, the bilinear envmap lookup of the bitmap exactly as
 Mitsuba's ``envmap`` emitter evaluates it (:meth:`harness.envmap.Environment.eval`,
-DESIGN.md section 3), or :class:`SHRadiance`, an SH-reconstructed lighting
-(the issue's ``sh-exact-brdf`` method: the error due to truncating the
-lighting alone; negative SH radiance is integrated as it is). No visibility:
-on a convex shape this is the path-traced truth (``max_depth = 2`` and -1
-agree there), exactly as for the irradiance reference.
+DESIGN.md section 3; ``to_world`` included), or :class:`SHRadiance`, an
+SH-reconstructed lighting in the project's basis (the issue's
+``sh-exact-brdf`` method: the error due to truncating the lighting alone;
+negative SH radiance is integrated as it is). No visibility: on a convex
+shape this is the path-traced truth (``max_depth = 2`` and -1 agree there),
+as for the irradiance reference.
 
 API::
 
-    img = glossy_reference_image(gbuffer, env, material, eye=camera_origin)
+    img = glossy_reference_image(gbuffer, env, material, eye=camera_origin(assets))
     img.pixels              # (M, 3) float64, covered pixels (gbuffer.pixel_index order)
-    img.image               # (H, W, 3) float64
-    img.accuracy_rel_rmse   # its own error estimate (relative RMS, pooled RGB)
-    img.method, img.seconds, img.continuous
+    img.image               # (H, W, 3) float64; img.samples (M, S, 3) per sub-sample
+    img.accuracy_rel_rmse   # its own error estimate (relative RMS of the pixels, pooled RGB)
+    img.method, img.seconds, img.continuous, img.refine
 
     img = glossy_reference_image(gbuffer, SHRadiance(coefficients), material, eye=...)   # sh-exact-brdf
     img = cached_glossy_reference_image(gbuffer, env, material, assets)                  # on-disk cache
+    I = glossy_radiance(material, env, normals, wo)     # (N, 3) at any points, one rule
 
 ``material``: a Mitsuba BSDF dict for ``mi.load_dict`` or any object with a
 ``mitsuba_bsdf()`` method returning one (``harness.materials.Material``).
 Supported: ``roughconductor`` and ``roughplastic`` (``ggx`` or ``beckmann``,
 isotropic ``alpha``) and the smooth ``conductor`` (a mirror).
 
-Quadrature (fixed, deterministic). Rough materials: a midpoint grid of
-``n x n`` points on the unit square mapped through Mitsuba's own visible-normal
-warp of the material's microfacet distribution (``mi.MicrofacetDistribution``
-with ``sample_visible``; ``m`` -> ``wi = reflect(wo, m)``): the points sit
-where ``D(m) G1(wo)`` puts the lobe's weight, and for ``roughconductor`` the
-weight ``f cos / p`` is ``F G1(wi)``, smooth on the lobe. ``roughplastic``
-adds an ``n x n`` cosine-weighted grid (``mi.warp.square_to_cosine_hemisphere``)
-for its diffuse base, and the two grids are combined with the balance
-heuristic, ``I = sum_j f L / (N_lobe p_lobe + N_cos p_cos)`` over the points
-of both (the deterministic form of multi-sample MIS: each grid integrates its
-share ``p_k / (sum_i N_i p_i)`` of the integrand, a smooth weight). The mirror
-(``conductor``): ``F(wo) L(reflect(wo, n))`` per sub-sample, ``F`` from
-Mitsuba's ``bsdf.sample`` (1 for ``material = "none"``).
+Method
+------
+A BSDF is integrated component by component (Mitsuba's
+``BSDFContext.component``: a ``roughplastic`` is its GGX coat plus its
+diffuse base with internal scattering, and the two evaluations add up to the
+whole), each with one of two fixed rules (:func:`plan`):
 
-Everything runs in one Dr.Jit kernel per chunk of sub-samples: the lanes are
-the sub-samples and a symbolic loop walks the grid points, accumulating the
-RGB sum, so no (sub-samples x points) array is stored.
+* **"map"** -- for lobes wide against a texel (a diffuse base; GGX from
+  alpha ~0.4 on the bundled 1024 x 512 maps): the whole map as weighted
+  directions. Every bilinear cell between four samples is integrated by its
+  midpoint in (u, theta) (``L sin(theta) dtheta dphi``); the cells are merged
+  by a quadtree (:meth:`BrightPart.adaptive_points`) into blocks, each one
+  point at the luminance-weighted mean direction carrying the block's RGB
+  weight, so that the integral is ``sum_k weight_k f cos(d_k)``. A merged
+  point is exact for a BRDF linear over its block; the error indicator is
+  the power-weighted ``(block size / lobe width)^2``, and the tree refines
+  the bright regions (a sun stays cells, a dim sky becomes 20-degree blocks)
+  until its mean is :data:`MERGE_TOLERANCE`, within :data:`MAP_POINTS` points.
+* **"lobe"** -- for narrow lobes: the map is split exactly, ``B = B_rest +
+  B_bright`` (:meth:`BitmapRadiance.split`; the lookup is linear in the
+  bitmap), the bright texels (above :data:`BRIGHT_FACTOR` times the
+  mean) as merged points as above (:data:`BRIGHT_TOLERANCE`,
+  :data:`BRIGHT_POINTS`), and ``L_rest`` on a product grid in the GGX
+  half-vector warp: azimuth phi by the midpoint rule (periodic), and
+  Gauss-Legendre in x with ``t = t_max(phi) (1 - (1 - x)^3)``, t the CDF of
+  ``D(m) cos(theta_m)`` and ``t_max(phi)`` the half-vector tilt whose
+  reflection of ``wo`` meets the horizon (closed form), so that the grid
+  covers exactly the directions above the horizon and crowds where
+  ``G1(wi)`` falls to 0. Weights are ``f cos`` over the warp's density. SH
+  sources take this grid alone (a diffuse base: the uniform grid in
+  (phi, cos theta)).
 
-Own accuracy. The integrand is only piecewise smooth (the bilinear map's
-kinks, the horizon), so the grid converges algebraically: the stated
+The mirror (``conductor``): ``F(wo) L(reflect(wo, n))`` per sub-sample, ``F``
+from Mitsuba's ``bsdf.sample`` (1 for ``material = "none"``).
+
+One Dr.Jit kernel per component and chunk of sub-samples: the lanes are the
+sub-samples, symbolic loops walk the grid and the points, accumulating RGB.
+
+Own accuracy
+------------
 ``accuracy_rel_rmse`` is :data:`ACCURACY_SAFETY` times the relative RMS
-difference (pooled RGB, over pixels) between the ``n``-point grid and the
-``2n``-point grid (twice the points per side) on about :data:`CHECK_SAMPLES`
-evenly strided pixels' sub-samples; the grid doubles (up to
-:data:`MAX_GRID`) while that exceeds the ``target_accuracy``. The mirror is a
-lookup per sub-sample: its accuracy is float32 rounding (stated as 0).
-Neither is the pixel's box-filter integral where the reflected image varies
-fast within a pixel (a mirror, a low alpha): like every image of the harness
-it is the sub-sample mean, and the z-tests against Mitsuba use enough
-sub-samples for that mean to be the pixel's.
+difference of the pixels of about :data:`CHECK_SAMPLES` sub-samples (evenly
+strided pixels) between the rule and its refinement (twice the grid points
+per side, a quarter of the tolerance with four times the points: blocks half
+the size); while it exceeds ``target_accuracy`` (:data:`TARGET_ACCURACY`)
+the image is recomputed one refinement finer (at most :data:`MAX_REFINE`).
+The mirror's is its float32 lookup against the float64 one. Measured at
+1000 random points and views (rule against two refinements finer): GGX
+alpha 0.5 (map rule) 3e-4 to 1.3e-3 on the five bundled maps; alpha 0.1
+(lobe rule) 1e-3 (studio) to 7e-3 (city, sunset) and 2.5e-2 (forest,
+courtyard: fine texture the 16 x 16 grid does not resolve; 1e-2 at 32 x 32);
+roughplastic alpha 0.5 6.5e-4 (city) and 1.6e-3 (studio), alpha 0.1 3e-3 to
+4e-3. The white furnace (a constant map) agrees with
+:func:`harness.materials.dfg.directional_albedo` (Mitsuba's separable Smith
+G) to 4e-4 at alpha 0.5 and 3e-4 at alpha 0.1 after one refinement.
+
+Neither rule is the pixel's box-filter integral where the reflected image
+varies fast within a pixel (a mirror, a sun's highlight at low alpha): like
+every image of the harness it is the sub-sample mean, and the z-tests
+against Mitsuba use enough sub-samples for that mean to be the pixel's.
 """
 
 from __future__ import annotations
@@ -89,11 +122,12 @@ TARGET_ACCURACY = 2e-3
 SAMPLE_CHUNK = 1 << 16
 # bitmap texels brighter than this many times the map's mean radiance (largest channel) are integrated
 # over their own bilinear cells (BrightPart), the rest of the map by the BRDF-lobe grid ("lobe" rule);
-# at most MAX_BRIGHT_BLOCKS of the brightest
-BRIGHT_FACTOR = 10.0
+# at most MAX_BRIGHT_BLOCKS of the brightest. Measured at alpha 0.1, 1000 random points and views, error
+# against two refinements finer, factor 3 / 10 / 30: courtyard 1.2e-2 / 2.5e-2 / 4.0e-2, forest 1.8e-2 /
+# 2.4e-2 / 4.1e-2, city 5.2e-3 / 6.7e-3 / 7.4e-3 (a budget-bound merge of more of the map beats a
+# finely merged small part: the lobe grid's error is that of the texture it does not resolve)
+BRIGHT_FACTOR = 3.0
 MAX_BRIGHT_BLOCKS = 1 << 16
-# the bright part's factors tried in turn (plan)
-BRIGHT_FACTORS = (3.0, 10.0, 30.0, 100.0, 300.0)
 # quadtree merging of the cells into block points (BrightPart.adaptive_points): the power-weighted mean
 # of (block size / lobe width)^2 over the points is at most MERGE_TOLERANCE (measured: uniform blocks of
 # 16 texels at alpha 0.5 on city, 0.038, gave a relative error of 6e-4)
@@ -143,8 +177,10 @@ class BitmapRadiance:
 
         m = backend.array_types()
         if self._device is None:
-            b = np.ascontiguousarray(self.env.bitmap, dtype=np.float32).reshape(-1)
-            self._device = (m.Float(backend.aligned(b)),
+            # RGBA texels: one 16-byte packet load per texel instead of three scalar gathers
+            b = np.zeros(self.env.bitmap.shape[:2] + (4,), np.float32)
+            b[..., :3] = self.env.bitmap
+            self._device = (m.Float(backend.aligned(b.reshape(-1))),
                             m.Float(backend.aligned(np.asarray(self.env.to_world, np.float32).ravel())))
         texels, rot = self._device
         height, width = self.env.height, self.env.width
@@ -165,16 +201,12 @@ class BitmapRadiance:
         fy = dr.clip(v * (height - 1), 0.0, height - 1)
         j0 = dr.minimum(m.Int32(dr.floor(fy)), height - 2)
         ty = fy - m.Float(j0)
-        w00, w01 = (1 - tx) * (1 - ty), tx * (1 - ty)
-        w10, w11 = (1 - tx) * ty, tx * ty
         base0, base1 = j0 * width, (j0 + 1) * width
-        idx = [m.UInt32(base0 + i0) * 3, m.UInt32(base0 + i1) * 3, m.UInt32(base1 + i0) * 3,
-               m.UInt32(base1 + i1) * 3]
-        out = []
-        for c in range(3):
-            g = [dr.gather(m.Float, texels, k + c) for k in idx]
-            out.append(w00 * g[0] + w01 * g[1] + w10 * g[2] + w11 * g[3])
-        return m.Array3f(*out)
+        g00, g01, g10, g11 = (dr.gather(m.Array4f, texels, m.UInt32(k))
+                              for k in (base0 + i0, base0 + i1, base1 + i0, base1 + i1))
+        top = [dr.fma(tx, g01[c] - g00[c], g00[c]) for c in range(3)]
+        bottom = [dr.fma(tx, g11[c] - g10[c], g10[c]) for c in range(3)]
+        return m.Array3f(*(dr.fma(ty, bottom[c] - top[c], top[c]) for c in range(3)))
 
     def split(self, block: int = 1, *, factor: float = None, max_blocks: int = None):
         """(residual, bright): the same radiance as a smooth part plus the part of the bright blocks.
@@ -717,13 +749,12 @@ def plan(lobe: Lobe, source, refine: int = 0) -> Rule:
 
     Bitmaps: the whole map's quadtree (:meth:`BrightPart.adaptive_points`) gives
     the "map" rule when it meets :data:`MERGE_TOLERANCE` within :data:`MAP_POINTS`
-    points. Else the "lobe" rule: the texels above the first factor of
-    :data:`BRIGHT_FACTORS` (times the map's mean) whose quadtree meets the
-    tolerance within :data:`BRIGHT_POINTS` (else the last factor) are the
-    bright part, the rest goes to the lobe grid. Refinement r divides the
-    tolerance by 4^r and multiplies the budget by 4^r (blocks half the size)
-    and takes 1 + r Gauss points per cell side; the choice of the rule and the
-    factor is that of r = 0. SH sources: the grid alone.
+    points. Else the "lobe" rule: the texels above :data:`BRIGHT_FACTOR` times
+    the map's mean are the bright part, merged by their quadtree within
+    :data:`BRIGHT_TOLERANCE` and :data:`BRIGHT_POINTS`, and the rest goes to
+    the lobe grid. Refinement r divides the tolerance by 4^r and multiplies the
+    budget by 4^r (blocks half the size); the choice of the rule is that of
+    r = 0. SH sources: the grid alone.
     """
     if not isinstance(source, BitmapRadiance):
         return Rule("grid", source, np.zeros((0, 3)), np.zeros((0, 3)), 0.0)
@@ -737,10 +768,8 @@ def plan(lobe: Lobe, source, refine: int = 0) -> Rule:
         if full.adaptive_points(lobe.width, MERGE_TOLERANCE, MAP_POINTS)[2] <= MERGE_TOLERANCE:
             d, w, ind = full.adaptive_points(lobe.width, MERGE_TOLERANCE / scale, MAP_POINTS * scale)
             return Rule("map", None, d, w, ind)
-    for factor in BRIGHT_FACTORS:
-        residual, bright = _split(source, factor)
-        if bright.adaptive_points(lobe.width, BRIGHT_TOLERANCE, BRIGHT_POINTS)[2] <= BRIGHT_TOLERANCE:
-            break
+    factor = BRIGHT_FACTOR
+    residual, bright = _split(source, factor)
     d, w, ind = bright.adaptive_points(lobe.width, BRIGHT_TOLERANCE / scale, BRIGHT_POINTS * scale)
     return Rule(f"lobe{factor:g}", residual, d, w, ind)
 
