@@ -24,7 +24,7 @@ from harness.engines.base import transform
 from harness.envmap import load_environment
 from harness.envmap.environment import Environment
 from harness.projection import project
-from harness.scoring.diagnosis import (BABYLON_MAX_HDRI_VALUE, MODEL_TOLERANCE, diagnose_prediction,
+from harness.scoring.diagnosis import (BABYLON_MAX_HDRI_VALUE, MODEL_TOLERANCE, diagnose_prediction, diagnose_predictions,
                                        simulate_pipeline)
 
 YAW_TOLERANCE_DEGREES = 2.0  # the issue's requirement for a 37 degree yaw
@@ -184,3 +184,52 @@ def test_babylons_own_clamp_is_named_on_both_maps(map_name, tmp_path):
     assert d.hypothesis == "babylon clamp" and d.parameters["face_size"] == 256, d.text()
     line = diagnosis_text(real, truth, env=env)
     assert "4096" in line and "energy lost at the map's brightest spot" in line, line
+
+
+# ----------------------------------------------------------------------- sets: one parameter for all predictions
+
+@pytest.fixture(scope="module")
+def bundled():
+    names = ["city", "courtyard", "forest", "studio", "sunset"]
+    envs = [load_environment(n) for n in names]
+    return envs, [project(e, 2).values for e in envs]
+
+
+def test_a_set_shares_its_fitted_yaw(bundled):
+    envs, truths = bundled
+    yawed = [project(e.with_rotation(rotation_matrix([0, 1, 0], -90.0)), 2).values for e in envs]
+    d = diagnose_predictions(yawed, truths)
+    assert d.hypothesis == "yaw" and d.n_predictions == 5 and not d.unexplained
+    assert abs(d.parameters["yaw_degrees"] + 90.0) <= YAW_TOLERANCE_DEGREES, d.text()
+
+
+def test_a_yaw_under_an_estimators_own_error_is_a_partial_explanation(bundled):
+    """Each prediction 25 % off (its own error, random per map) and all yawed 37 deg: the yaw is named as a
+    partial explanation -- it brings them twice as close or more, but not within the noise -- and fitted
+    within 4 sigma of the yaw's least-squares uncertainty, sigma = s / |dT(theta) t / dtheta| (s the error's
+    per-component standard deviation, the derivative over the pooled, normalised truths)."""
+    envs, truths = bundled
+    rng = np.random.default_rng(11)
+    level = 0.25
+    predictions = []
+    for t in truths:
+        error = rng.normal(size=t.shape)
+        predictions.append(transform(t + level * np.linalg.norm(t) * error / np.linalg.norm(error),
+                                     rotation_matrix([0, 1, 0], 37.0)))
+    d = diagnose_predictions(predictions, truths)
+    assert d.unexplained and d.partial and d.hypothesis == "yaw", d.text()
+    step = 1e-4  # degrees, for the derivative
+    slope = np.concatenate([(transform(t, rotation_matrix([0, 1, 0], 37.0 + step))
+                             - transform(t, rotation_matrix([0, 1, 0], 37.0))) / step / np.linalg.norm(t)
+                            for t in truths], axis=1)
+    sigma = level / math.sqrt(truths[0].size) / np.linalg.norm(slope)  # degrees
+    assert abs(d.parameters["yaw_degrees"] - 37.0) <= 4 * sigma, (d.parameters["yaw_degrees"], sigma)
+    assert d.improvement >= 2 and "not the whole story" in d.warning()
+
+
+def test_babylon_on_a_set_of_maps_shares_its_face_size(bundled):
+    envs, truths = bundled
+    clamped = [simulate_pipeline(e, "babylon", 128, 2) for e in envs]
+    d = diagnose_predictions(clamped, truths, truth_envs=envs, convention="babylon")
+    assert d.hypothesis == "babylon clamp" and d.parameters["face_size"] == 128, d.text()
+    assert "2 of 5 maps exceed it" in d.description

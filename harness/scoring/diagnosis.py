@@ -69,6 +69,9 @@ YAW_GRID_DEGREES = 0.5
 EXACT_IMPROVEMENT = 1e6
 #: residuals below this fraction of the given difference are equal (float64 rounding of the fits)
 ROUNDING = 1e-8
+#: a hypothesis that brings the predictions this many times closer, though not within the noise, is named as a
+#: partial explanation (with ``unexplained`` still True): the issue's "these predictions match 4.1x better after ..."
+PARTIAL_IMPROVEMENT = 2.0
 
 _CHANNELS = "RGB"
 
@@ -108,7 +111,8 @@ class Diagnosis:
         The residual's share per band l, ``||p_l - H(t)_l|| / ||t||`` (they add in quadrature to
         ``residual``); of ``p - t`` when unexplained.
     unexplained : bool
-        True when no hypothesis explains the difference within the tolerance.
+        True when no hypothesis explains the difference within the tolerance (``hypothesis`` then is
+        ``"unexplained"``, or the best hypothesis when it is a partial explanation, :attr:`partial`).
     noise : float
         The prediction's relative noise that was assumed (``||sigma|| / ||t||``; 0 when none was given).
     tolerance : float
@@ -117,6 +121,8 @@ class Diagnosis:
         The engine convention the prediction came in, when known.
     candidates : tuple of Fit
         Every hypothesis' best fit, best first.
+    n_predictions : int
+        How many predictions were pooled (:func:`diagnose_predictions`), one parameter for all.
     """
 
     hypothesis: str
@@ -130,6 +136,12 @@ class Diagnosis:
     tolerance: float = MODEL_TOLERANCE
     convention: str | None = None
     candidates: tuple = field(default=(), repr=False)
+    n_predictions: int = 1
+
+    @property
+    def partial(self) -> bool:
+        """A hypothesis improves the match :data:`PARTIAL_IMPROVEMENT` times, yet leaves more than the noise."""
+        return self.unexplained and self.hypothesis != "unexplained"
 
     @property
     def improvement(self) -> float:
@@ -149,8 +161,12 @@ class Diagnosis:
         """One line for a report: what the predictions match better after, or that nothing explains them."""
         if self.hypothesis == "none":
             return ""
+        bands = ", ".join(f"{r:.3g}" for r in self.residual_per_band)
+        if self.partial:
+            return (f"these predictions match {self._factor()} after {self.description}: {self.question} "
+                    f"(it leaves {self.residual:.3g} relative, beyond the noise: not the whole story; per band "
+                    f"l = 0..: {bands})")
         if self.unexplained:
-            bands = ", ".join(f"{r:.3g}" for r in self.residual_per_band)
             return (f"unexplained: no tested hypothesis brings the predictions within the noise (they differ "
                     f"by {self.given:.3g} relative; per band l = 0..: {bands})")
         return f"these predictions match {self._factor()} after {self.description}: {self.question}"
@@ -169,7 +185,7 @@ class Diagnosis:
         """A sentence with the numbers: the hypothesis, what it leaves, how much it explains."""
         if self.hypothesis == "none":
             return f"agrees with the truth within the noise ({self.given:.3g} relative, tolerance {self.tolerance:.3g})"
-        if self.unexplained:
+        if self.unexplained and not self.partial:
             return self.warning()
         return (f"{self.description} leaves {self.residual:.3g} of {self.given:.3g} (relative; "
                 f"{100 * self.explained_fraction:.4g} % of the squared difference explained; matches "
@@ -328,13 +344,14 @@ def _frame_fit(pred, truth, norm, rep):
 
 # --------------------------------------------------------------------------- parameter-free and scale
 
-def _channel_fits(pred, truth, norm):
-    if truth.shape[1] != 3:
+def _channel_fits(pred, truth, norm, channels=3):
+    """The five reorderings of each prediction's RGB (columns grouped by ``channels``)."""
+    if channels != 3:
         return []
     out = []
     for order in ((0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0)):
         name = "".join(_CHANNELS[i] for i in order)
-        model = truth[:, list(order)]
+        model = truth.reshape(len(truth), -1, 3)[:, :, list(order)].reshape(truth.shape)
         out.append(Fit("channel order", f"reordering the channels RGB -> {name}", {"order": name},
                        _relative(pred, model, norm), model))
     return out
@@ -577,22 +594,43 @@ def simulate_pipeline(env, engine: str, size: int, degree: int, *, clamp: float 
     return out
 
 
-def _pipeline_fits(pred, truth, norm, env, convention):
+def _exact(env, degree):
+    """Our exact projection of ``env`` (cached beside the simulations)."""
+    from ..projection import project
+
+    key = (id(env.bitmap), env.to_world.tobytes(), "exact", degree)
+    if key not in _SIMULATIONS:
+        _SIMULATIONS[key] = project(env, degree).values
+    return _SIMULATIONS[key]
+
+
+def _pipeline_fits(pred, truth, norm, maps, convention):
+    """Engine pipelines applied to each true map, additively: ``t_i + (pipeline(map_i) - exact(map_i)) / |t_i|``.
+
+    ``maps`` are (environment, truth norm) per prediction; one face size is fitted for the whole set.
+    """
     degree = degree_of(len(truth))
     out = []
-    peak = float(np.max(env.bitmap))
+    peaks = [float(np.max(env.bitmap)) for env, _ in maps]
     engines = [("cmgen", "cmgen sampling", "cmgen's equirect -> cube resampling (one nearest pixel per texel)")]
     if degree <= 2:  # three.js and Babylon.js keep 9 coefficients
         engines += [("three.js", "three.js sampling",
                      "three.js's cube faces (one bilinear sample per texel, LightProbeGenerator weights)")]
-        if peak > BABYLON_MAX_HDRI_VALUE:
+        if max(peaks) > BABYLON_MAX_HDRI_VALUE:
+            where = (f"this map peaks at {peaks[0]:.3g}" if len(maps) == 1 else
+                     f"{sum(p > BABYLON_MAX_HDRI_VALUE for p in peaks)} of {len(maps)} maps exceed it")
             engines.insert(0, ("babylon", "babylon clamp",
                                f"Babylon.js's pipeline: nearest-texel cube faces, every texel clamped at 4096 per "
-                               f"channel (MAX_HDRI_VALUE; this map peaks at {peak:.3g})"))
+                               f"channel (MAX_HDRI_VALUE; {where})"))
+
+    def model_of(engine, size):
+        parts = [(simulate_pipeline(env, engine, size, degree) - _exact(env, degree)) / scale for env, scale in maps]
+        return truth + np.concatenate(parts, axis=1)
+
     for engine, name, phrase in engines:
         best = None
         for size in FACE_SIZES:
-            model = simulate_pipeline(env, engine, size, degree)
+            model = model_of(engine, size)
             d = _relative(pred, model, norm)
             if best is None or d < best[0]:
                 best = (d, size, model)
@@ -600,30 +638,34 @@ def _pipeline_fits(pred, truth, norm, env, convention):
         params = {"engine": engine, "face_size": size}
         if engine == "babylon":
             params["clamp"] = BABYLON_MAX_HDRI_VALUE
-            above = int(np.sum(np.any(env.bitmap > BABYLON_MAX_HDRI_VALUE, axis=-1)))
+            above = sum(int(np.sum(np.any(env.bitmap > BABYLON_MAX_HDRI_VALUE, axis=-1))) for env, _ in maps)
             lost = 1.0 - float(np.sum(model[0]) / np.sum(truth[0]))
             phrase_full = (f"{phrase}, at {size}^2 faces ({above} bitmap texels above the clamp; band 0 "
                            f"{100 * lost:.3g} % low: energy lost at the map's brightest spots)")
         else:
             phrase_full = f"{phrase} at {size}^2 faces"
         out.append(Fit(name, phrase_full, params, d, model))
-    out.append(_clamp_fit(pred, truth, norm, env))
+    out.append(_clamp_fit(pred, truth, norm, maps))
     return out
 
 
-def _clamp_fit(pred, truth, norm, env):
-    """The bitmap clipped at a fitted value c (golden-section search on log c between its median and peak)."""
+def _clamp_fit(pred, truth, norm, maps):
+    """Every map's radiance clipped at one fitted value c (a log grid between the smallest median and the
+    largest peak, then a bounded Brent search on log c), applied additively as the pipelines are."""
     from ..envmap.environment import Environment
     from ..projection import project
     from scipy.optimize import minimize_scalar
 
     degree = degree_of(len(truth))
-    peak = float(np.max(env.bitmap))
-    low = max(float(np.median(env.bitmap)), peak * 1e-6, 1e-12)
+    peak = max(float(np.max(env.bitmap)) for env, _ in maps)
+    low = max(min(float(np.median(env.bitmap)) for env, _ in maps), peak * 1e-6, 1e-12)
 
     def model(log_c):
-        clipped = Environment(np.minimum(env.bitmap, np.exp(log_c)), env.to_world, env.name)
-        return project(clipped, degree).values
+        parts = []
+        for env, scale in maps:
+            clipped = Environment(np.minimum(env.bitmap, np.exp(log_c)), env.to_world, env.name)
+            parts.append((project(clipped, degree).values - _exact(env, degree)) / scale)
+        return truth + np.concatenate(parts, axis=1)
 
     grid = np.linspace(math.log(low), math.log(peak), 24)
     d = [_relative(pred, model(g), norm) for g in grid]
@@ -640,15 +682,19 @@ def _clamp_fit(pred, truth, norm, env):
 
 # --------------------------------------------------------------------------- the diagnosis
 
-def fit_hypotheses(prediction, truth, *, truth_env=None, convention=None) -> list[Fit]:
-    """Every hypothesis' best fit, best first (see the module docstring for the families)."""
+def fit_hypotheses(prediction, truth, *, maps=None, convention=None, channels: int = 3) -> list[Fit]:
+    """Every hypothesis' best fit, best first (see the module docstring for the families).
+
+    ``prediction`` and ``truth`` are (K, channels N) -- N predictions side by side, each scaled by its
+    truth's norm; ``maps``, when known, the (environment, truth norm) of each.
+    """
     norm = float(np.linalg.norm(truth))
     fits = [_frame_fit(prediction, truth, norm, rep) for rep in _coset_representatives()]
-    fits += _channel_fits(prediction, truth, norm)
+    fits += _channel_fits(prediction, truth, norm, channels)
     fits += _scale_fits(prediction, truth, norm)
     fits += _window_fits(prediction, truth, norm)
-    if truth_env is not None:
-        fits += _pipeline_fits(prediction, truth, norm, truth_env, convention)
+    if maps:
+        fits += _pipeline_fits(prediction, truth, norm, maps, convention)
     preferred = {"babylon": "babylon clamp", "three.js": "three.js sampling", "filament": "cmgen sampling"}
     first = preferred.get(convention)
     # residuals equal to rounding cannot be told apart: the convention's own engine first, then the order above
@@ -659,6 +705,75 @@ def fit_hypotheses(prediction, truth, *, truth_env=None, convention=None) -> lis
 def _per_band(difference, norm, n):
     bands = _band_of(n)
     return tuple(float(np.linalg.norm(difference[bands == l]) / norm) for l in range(int(bands.max()) + 1))
+
+
+def diagnose_predictions(predictions, truths, *, truth_envs=None, convention=None, noise=None) -> Diagnosis:
+    """One diagnosis of a set of predictions: each hypothesis' parameters are shared by the whole set.
+
+    A systematic mistake (a frame, a factor, an engine's pipeline) is the same for every prediction
+    of a set; fitting one parameter for all of them keeps a free yaw or frame from fitting one
+    prediction's own error. Each prediction is scaled by its truth's norm, so every map weighs the same.
+
+    Parameters
+    ----------
+    predictions : sequence of array_like (K_i, C)
+        Predicted radiance coefficients, our convention (see :func:`diagnose_prediction`).
+    truths : sequence of array_like (K'_i, C)
+        The exact projections of the true lighting, same order. The common degree of all is compared.
+    truth_envs : sequence of harness.envmap.Environment, optional
+        The true maps, same order (for the engines' pipelines and the fitted clamp).
+    convention : str, optional
+    noise : float or sequence, optional
+        The predictions' relative noise (one level for all, or one per prediction: a level or a
+        (K, C) sigma array each).
+
+    Returns
+    -------
+    Diagnosis
+        As :func:`diagnose_prediction`; ``n_predictions`` says how many were pooled.
+    """
+    preds = [_check(p, "predictions") for p in predictions]
+    truth_list = [_check(t, "truths") for t in truths]
+    if not preds or len(preds) != len(truth_list):
+        raise ValueError(f"need as many truths as predictions (and at least one), got {len(preds)} and "
+                         f"{len(truth_list)}")
+    if truth_envs is not None and len(truth_envs) != len(preds):
+        raise ValueError(f"truth_envs has {len(truth_envs)} maps for {len(preds)} predictions")
+    channels = preds[0].shape[1]
+    if any(p.shape[1] != channels for p in preds + truth_list):
+        raise ValueError("every prediction and truth needs the same number of channels")
+    n = min(len(a) for a in preds + truth_list)
+    scales = [float(np.linalg.norm(t[:n])) for t in truth_list]
+    if min(scales) == 0:
+        raise ValueError("a truth is all zero: there is no lighting to compare with")
+    pred = np.concatenate([p[:n] / s for p, s in zip(preds, scales)], axis=1)
+    truth = np.concatenate([t[:n] / s for t, s in zip(truth_list, scales)], axis=1)
+    norm = float(np.linalg.norm(truth))
+    if noise is None:
+        level = 0.0
+    elif np.ndim(noise) == 0:
+        level = _noise_level(noise, truth)
+    else:
+        items = list(noise) if len(preds) > 1 else [noise]
+        level = float(np.sqrt(np.mean([_noise_level(x if np.ndim(x) == 0 else np.asarray(x)[:n], t[:n]) ** 2
+                                       for x, t in zip(items, truth_list)])))
+    tolerance = max(3.0 * level, MODEL_TOLERANCE)
+    given = _relative(pred, truth, norm)
+    common = dict(noise=level, tolerance=tolerance, convention=convention, n_predictions=len(preds))
+    if given <= tolerance:
+        return Diagnosis("none", "no mistake", {}, given, given, _per_band(pred - truth, norm, n), False, **common)
+    maps = list(zip(truth_envs, scales)) if truth_envs is not None else None
+    fits = fit_hypotheses(pred, truth, maps=maps, convention=convention, channels=channels)
+    best = fits[0]
+    bands = _per_band(pred - best.model, norm, n)
+    if best.residual <= tolerance and best.residual <= 0.5 * given:
+        return Diagnosis(best.name, best.description, best.parameters, given, best.residual, bands, False,
+                         candidates=tuple(fits), **common)
+    if best.residual <= given / PARTIAL_IMPROVEMENT:
+        return Diagnosis(best.name, best.description, best.parameters, given, best.residual, bands, True,
+                         candidates=tuple(fits), **common)
+    return Diagnosis("unexplained", "no tested hypothesis", {}, given, given, _per_band(pred - truth, norm, n), True,
+                     candidates=tuple(fits), **common)
 
 
 def diagnose_prediction(prediction_coefficients, truth_coefficients, *, truth_env=None, convention=None,
@@ -688,9 +803,11 @@ def diagnose_prediction(prediction_coefficients, truth_coefficients, *, truth_en
     Returns
     -------
     Diagnosis
-        The best hypothesis when its residual is within ``max(3 noise, MODEL_TOLERANCE)`` and at
-        most half the given difference; ``"none"`` when the given difference already is;
-        otherwise ``"unexplained"`` with the residual per band.
+        ``unexplained`` False: the best hypothesis, its residual within ``max(3 noise,
+        MODEL_TOLERANCE)`` and at most half the given difference; ``"none"`` when the given
+        difference already is. ``unexplained`` True: ``hypothesis`` is ``"unexplained"``, or the best
+        hypothesis when it still brings the prediction :data:`PARTIAL_IMPROVEMENT` times closer (a
+        partial explanation: :attr:`Diagnosis.partial`); the residual per band either way.
 
     Examples
     --------
@@ -702,29 +819,10 @@ def diagnose_prediction(prediction_coefficients, truth_coefficients, *, truth_en
     >>> d.hypothesis, round(d.parameters["yaw_degrees"], 3)
     ('yaw', 37.0)
     """
-    pred = _check(prediction_coefficients, "prediction_coefficients")
-    truth = _check(truth_coefficients, "truth_coefficients")
-    if pred.shape[1] != truth.shape[1]:
-        raise ValueError(f"prediction has {pred.shape[1]} channels, truth {truth.shape[1]}")
-    n = min(len(pred), len(truth))
-    pred, truth = pred[:n], truth[:n]
-    norm = float(np.linalg.norm(truth))
-    if norm == 0:
-        raise ValueError("truth_coefficients are all zero: there is no lighting to compare with")
-    level = _noise_level(noise if noise is None or np.ndim(noise) == 0 else np.asarray(noise)[:n], truth)
-    tolerance = max(3.0 * level, MODEL_TOLERANCE)
-    given = _relative(pred, truth, norm)
-    if given <= tolerance:
-        return Diagnosis("none", "no mistake", {}, given, given, _per_band(pred - truth, norm, n), False, level,
-                         tolerance, convention)
-    fits = fit_hypotheses(pred, truth, truth_env=truth_env, convention=convention)
-    best = fits[0]
-    if best.residual <= tolerance and best.residual <= 0.5 * given:
-        return Diagnosis(best.name, best.description, best.parameters, given, best.residual,
-                         _per_band(pred - best.model, norm, n), False, level, tolerance, convention, tuple(fits))
-    return Diagnosis("unexplained", "no tested hypothesis", {}, given, given, _per_band(pred - truth, norm, n), True,
-                     level, tolerance, convention, tuple(fits))
+    return diagnose_predictions([prediction_coefficients], [truth_coefficients],
+                                truth_envs=None if truth_env is None else [truth_env], convention=convention,
+                                noise=None if noise is None else [noise])
 
 
-__all__ = ["Diagnosis", "Fit", "FACE_SIZES", "MODEL_TOLERANCE", "WINDOW_FAMILIES", "diagnose_prediction",
-           "fit_hypotheses", "fit_window", "simulate_pipeline"]
+__all__ = ["Diagnosis", "Fit", "FACE_SIZES", "MODEL_TOLERANCE", "PARTIAL_IMPROVEMENT", "WINDOW_FAMILIES",
+           "diagnose_prediction", "diagnose_predictions", "fit_hypotheses", "fit_window", "simulate_pipeline"]

@@ -271,3 +271,134 @@ def estimate_from_file(image_path, scene, *, degree: int = 2) -> LightingEstimat
 
 
 __all__ = ["LightingEstimate", "estimate_from_file", "estimate_lighting", "read_hdr_image"]
+
+
+# --------------------------------------------------------------------------- example predictions
+
+#: the deliberately perturbed copies :func:`example_predictions` writes beside each estimate
+PERTURBATIONS = ("yaw37", "odd-band-flip", "channel-swap", "times-pi", "babylon-clamp")
+
+
+def perturb(coefficients, name: str, env=None) -> np.ndarray | None:
+    """A deliberately wrong copy of ``coefficients`` (K, 3), ours, of the lighting ``env``.
+
+    ``yaw37``: the lighting turned 37 deg about +Y; ``odd-band-flip``: odd bands negated (d -> -d);
+    ``channel-swap``: red and blue exchanged; ``times-pi``: multiplied by pi; ``babylon-clamp``: the
+    change Babylon.js's 4096 texel clamp makes to the map's coefficients (its pipeline at 256^2
+    faces, :func:`harness.scoring.diagnosis.simulate_pipeline`, minus the exact projection) added,
+    None when the map never exceeds 4096.
+    """
+    from ..conventions import rotation_matrix
+    from ..engines.base import transform
+
+    c = np.asarray(coefficients, dtype=np.float64)
+    if name == "yaw37":
+        return transform(c, rotation_matrix([0.0, 1.0, 0.0], 37.0))
+    if name == "odd-band-flip":
+        return c * np.array([(-1.0) ** sh_lm(i)[0] for i in range(len(c))])[:, None]
+    if name == "channel-swap":
+        return c[:, ::-1].copy()
+    if name == "times-pi":
+        return c * math.pi
+    if name == "babylon-clamp":
+        from ..projection import project
+        from .diagnosis import BABYLON_MAX_HDRI_VALUE, simulate_pipeline
+
+        if env is None or float(np.max(env.bitmap)) <= BABYLON_MAX_HDRI_VALUE:
+            return None
+        degree = int(math.isqrt(len(c))) - 1
+        return c + simulate_pipeline(env, "babylon", 256, degree) - project(env, degree).values
+    raise ValueError(f"unknown perturbation {name!r}; choose one of {', '.join(PERTURBATIONS)}")
+
+
+def example_predictions(output, envmaps=None, *, scene: str = "sphere", degree: int = 2, render: str = "reference",
+                        spp: int = 256) -> dict:
+    """Estimates of bundled maps from renders of ``scene``, and their perturbed copies, as files.
+
+    Writes ``output/estimate/<map>.json`` and ``output/<perturbation>/<map>.json`` (our coefficient
+    JSON; the map's file stem, so ``shbench score`` matches them to ``envmaps/<map>.exr``) and
+    ``output/manifest.json``: for each map the estimate's error against the exact projection, and
+    for each copy the diagnosis (:func:`harness.scoring.diagnosis.diagnose_prediction`) against the
+    truth and against the unperturbed estimate; under ``sets`` the same for each perturbation's whole
+    set of maps (:func:`harness.scoring.diagnosis.diagnose_predictions`, one parameter for all).
+
+    Parameters
+    ----------
+    output : path of the folder to write (created)
+    envmaps : names of bundled maps (default: all of them)
+    scene : a Lambertian scene (default the sphere)
+    degree : int
+    render : {"reference", "mitsuba"}
+        ``reference``: the exact irradiance image (noise-free); ``mitsuba``: a path-traced ground
+        truth at ``spp`` (its variance propagated into the standard errors).
+    """
+    from ..envmap import bundled_names, load_environment
+    from ..io_utils import write_json_atomic
+    from ..projection import project
+    from ..render.gbuffer import build_gbuffer
+    from ..scene.build import build_assets
+    from ..scene.spec import load_scene
+    from .diagnosis import diagnose_prediction, diagnose_predictions
+
+    out = Path(output)
+    spec = load_scene(scene)
+    assets = build_assets(spec)
+    gbuffer = build_gbuffer(assets)
+    manifest = {"scene": spec.name, "degree": degree, "render": render, "maps": {}, "sets": {}}
+    pooled = {p: {"copies": [], "truths": [], "estimates": [], "envs": []} for p in PERTURBATIONS}
+    for name in envmaps or bundled_names():
+        env = load_environment(name)
+        lit = spec.light(env)
+        truth = project(env, degree).values
+        if render == "reference":
+            from ..render.reference import reference_image
+
+            image, alpha, variance = reference_image(gbuffer, lit).image, None, None
+        elif render == "mitsuba":
+            from ..render.groundtruth import GroundTruthSettings, render_ground_truth
+
+            halves = render_ground_truth(assets, lit, GroundTruthSettings(spp=spp)).halves.astype(np.float64)
+            image, alpha = halves[..., :3].mean(axis=0), halves[..., 3].mean(axis=0)
+            variance = ((halves[0, ..., :3] - halves[1, ..., :3]) / 2) ** 2
+        else:
+            raise ValueError(f"render must be 'reference' or 'mitsuba', got {render!r}")
+        estimate = estimate_lighting(image, gbuffer, degree=degree, alpha=alpha, variance=variance,
+                                     scene_name=spec.name, environment_rotation=spec.environment_rotation)
+        doc = estimate.to_json(envmap=name)
+        write_json_atomic(out / "estimate" / f"{name}.json", doc)
+        entry = {"estimate_rel_error": float(np.linalg.norm(estimate.coefficients - truth) / np.linalg.norm(truth)),
+                 "copies": {}}
+        for perturbation in PERTURBATIONS:
+            copy = perturb(estimate.coefficients, perturbation, env)
+            if copy is None:
+                entry["copies"][perturbation] = None
+                continue
+            write_json_atomic(out / perturbation / f"{name}.json", {**doc, "coefficients": copy.tolist(),
+                                                                    "perturbation": perturbation})
+            entry["copies"][perturbation] = {
+                "against_truth": _diagnosis_summary(diagnose_prediction(copy, truth, truth_env=env)),
+                "against_estimate": _diagnosis_summary(diagnose_prediction(copy, estimate.coefficients,
+                                                                           truth_env=env)),
+            }
+            for key, value in (("copies", copy), ("truths", truth), ("estimates", estimate.coefficients),
+                               ("envs", env)):
+                pooled[perturbation][key].append(value)
+        manifest["maps"][name] = entry
+    for perturbation, group in pooled.items():
+        if group["copies"]:  # one diagnosis of the whole set, one parameter for all maps
+            manifest["sets"][perturbation] = {
+                "maps": len(group["copies"]),
+                "against_truth": _diagnosis_summary(diagnose_predictions(group["copies"], group["truths"],
+                                                                         truth_envs=group["envs"])),
+                "against_estimate": _diagnosis_summary(diagnose_predictions(group["copies"], group["estimates"],
+                                                                            truth_envs=group["envs"])),
+            }
+    write_json_atomic(out / "manifest.json", manifest)
+    return manifest
+
+
+def _diagnosis_summary(d) -> dict:
+    params = {k: v for k, v in d.parameters.items() if k != "matrix"}
+    return {"hypothesis": d.hypothesis, "partial": d.partial, "parameters": params, "given": d.given,
+            "residual": d.residual, "improvement": d.improvement if math.isfinite(d.improvement) else None,
+            "warning": d.warning()}
