@@ -26,7 +26,7 @@ DOMINANCE = 0.5  # the top-degree error is at least this share of the error at e
 class Finding:
     """One sentence of the findings and the numbers it states.
 
-    ``topic``: {"degree", "samplers", "model", "prt", "resolution"}; ``numbers``: what the
+    ``topic``: {"degree", "samplers", "model", "prt", "glossy", "resolution"}; ``numbers``: what the
     sentence says, by name (relative errors as fractions, counts as ints).
     """
 
@@ -349,15 +349,18 @@ def findings(rows, *, samples: int = REFERENCE_SAMPLES, ratio: float = MC_RATIO)
       the largest.
     * **prt**: per scene with shadowed PRT points, at their largest degree: the unshadowed SH
       range against the same GT (same ``gt_max_depth``, same envmaps) and the shadowed one.
+    * **glossy**: the material axis, at one GGX lobe (α nearest 0.3) and degree 8:
+      :func:`harness.report.glossy.glossy_finding` states its rule.
     * **resolution**: how many points are unresolved (``resolved`` false), of how many.
     """
     from .data import as_report_data
+    from .glossy import glossy_finding
 
     data = as_report_data(rows)
     q = _quadrature(data.rows)
     convex = list(dict.fromkeys(r["scene"] for r in q if r.get("reference") == "exact"))
     out = [_degree_finding(q, convex), _sampler_finding(data, q, convex, samples, ratio),
-           _model_finding(q, convex), _prt_finding(data.rows), _resolution_finding(data)]
+           _model_finding(q, convex), _prt_finding(data.rows), glossy_finding(data), _resolution_finding(data)]
     return [f for f in out if f is not None]
 
 

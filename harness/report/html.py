@@ -14,7 +14,7 @@ from pathlib import Path
 
 from ..io_utils import image_stem, write_text_atomic
 from ..sweep.results import read_results_json
-from . import plots, representations, seed_section
+from . import glossy, plots, representations, seed_section
 from .data import load_report_data
 from .findings import findings, findings_html
 from .page import LEGEND, _figure, _img, _table, legend_style, tile_table
@@ -185,11 +185,13 @@ def build_html(folder, data=None) -> str:
     all_scenes = scenes + [s for s in config.get("prt_scenes", []) if s not in scenes]
     images = folder / "images"
     scene_figures = [(scene, kind) for scene in all_scenes for kind in SCENE_FIGURES]
-    shared = {"data": data, "rows": rows, "groups": groups}
+    shared = {"data": data, "rows": rows, "groups": groups, "material_rows": data.material_rows}
     with FigurePool(shared, worker_count(data.n_points, len(scene_figures))) as pool:
         # the sections' slowest figures first (the page is built in order: they are needed first)
         for key, function, args in representations.figure_jobs(rows, images):
             pool.submit(key, function, *(Shared(a) if a == "rows" else a for a in args))
+        for key, function, args in glossy.figure_jobs(data):
+            pool.submit(key, function, *map(Shared, args))
         for scene in _prt_scenes(rows):
             pool.submit(("transport", scene), "plots:transport_comparison", Shared("rows"), scene)
         for scene, kind in scene_figures:  # the page's largest plots: drawn by workers while the rest is built
@@ -289,7 +291,7 @@ def _page(folder, data, doc, config, scenes, envmaps, all_scenes, images, pool) 
     prov, groups = doc["provenance"], doc.get("groups", {})
     found = findings(data)
     head = [f"<!doctype html><html><head><meta charset='utf-8'><title>shbench: {html.escape(config['name'])}</title>"
-            f"<style>{STYLE}{seed_section.STYLE}{legend_style()}</style></head><body>",
+            f"<style>{STYLE}{seed_section.STYLE}{glossy.STYLE}{legend_style()}</style></head><body>",
             f"<h1>shbench sweep <code>{html.escape(config['name'])}</code></h1>",
             f"<p class='meta'>{data.n_points} points &middot; {len(data.scenes)} scene(s) &times; {len(envmaps)} envmap(s) "
             f"&middot; degrees {min(config['degrees'])}–{max(config['degrees'])} &middot; GT {config['ground_truth']['spp']} "
@@ -320,6 +322,7 @@ def _page(folder, data, doc, config, scenes, envmaps, all_scenes, images, pool) 
                   "against the Mitsuba GT (Mitsuba stays the arbiter), the spp the Mitsuba GT needed to reach its "
                   "target noise floor, and whether <code>ground_truth.max_spp</code> ran out first.</p>",
                   _table(header, table, left=2)]
+    parts.append(glossy.section(data, doc, images, pool))  # issue 29: the material axis
     parts.append(_prt_section(rows, config, images, (doc.get("figures") or {}).get("gt_images"), pool))
     parts.append(seed_section.section(folder, doc, rows))  # issue 14: the seed's grid, rotations, samples
     from .representations import section as representations_section  # issue 15: error vs floats per channel

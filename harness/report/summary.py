@@ -234,6 +234,9 @@ def markdown(rows, groups: dict, title: str, provenance: dict, failures=()) -> s
                   "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         for line in table:
             lines.append("| " + " | ".join(format_cell(v) for v in line) + " |")
+    from .glossy import markdown as glossy_markdown
+
+    lines += glossy_markdown(data, groups)
     if failures:
         lines += ["", f"**{len(failures)} group(s) failed** (no rows; see results.json):", ""]
         lines += [f"- {f['scene']} / {f['envmap']}: {f['error']}" for f in failures]

@@ -1,0 +1,741 @@
+"""The report's glossy-materials section, from the rows of a sweep's material axis.
+
+What it reads: the rows whose ``material`` is not ``diffuse``
+(:attr:`harness.report.data.ReportData.material_rows`: ``glossy_method``,
+``degree``, ``rel_rmse_debiased`` / ``rel_rmse_upper`` / ``resolved`` against
+the group's reference, ``rel_rmse_vs_sh_exact``), results.json's material
+groups (``reference.z_vs_mitsuba``) and the image files the sweep names
+(:mod:`harness.sweep.glossy`), linked from ``images/``; no sweep code.
+
+What it shows, per material (a GGX lobe of Mitsuba's α; ``mirror`` drawn as
+α = 0; other materials, e.g. ``plastic``, in the tables only):
+
+* error vs SH degree, one curve per α, for ``sh-exact-brdf`` and for the best
+  zonal method (:func:`best_zonal_method`), split-sum as a level per α;
+* the decomposition of the glossy error (:func:`decomposition_table`): the
+  n = v = r error (split-sum against the reference), the truncation error
+  (``sh-exact-brdf`` against the reference) and what the zonal approximation adds
+  (zonal against ``sh-exact-brdf``);
+* the degree needed for 1 %, 5 % and 10 % (:func:`degree_needed`,
+  :func:`degrees_needed_table`), with the split-sum error beside it;
+* image grids (rows: materials; GT | reference | zonal | split-sum | sh-exact-brdf,
+  and their error maps) and the references' z-test against Mitsuba.
+
+Errors are shown as the other sections show them (:func:`harness.metrics.format_error`):
+an unresolved point as ``< x %``, its one-sided 95 % upper bound, and counted at
+that bound wherever a decision depends on it.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..metrics import format_error
+from .summary import ErrorCell, error_cell, format_cell
+
+THRESHOLDS = (0.01, 0.05, 0.10)  # the issue's headline: degree needed for 1 %, 5 % and 10 %
+DECOMPOSITION_DEGREES = (2, 4, 8, 16)  # the engines' nine coefficients, then doublings to the sweep's usual top
+IMAGE_DEGREES = (2, 8, 16)  # the degrees the sweep writes glossy images for (harness.sweep.glossy)
+ZONAL_METHODS = ("zonal", "zonal-frostbite", "zonal-filament")
+EXACT = "sh-exact-brdf"
+SPLIT_SUM = "split-sum"
+Z_FLAG = 3.0  # |z| above this: the reference and Mitsuba disagree by more than three standard errors
+FOCUS_ALPHA = 0.3  # the findings sentence's lobe (the gate's middle α), or the swept α nearest to it
+FOCUS_DEGREE = 8  # ... and degree (the sweep's usual top of the diffuse part), or the largest swept below
+
+
+# ------------------------------------------------------------------ the rows
+def material_alpha(material: str) -> float | None:
+    """The GGX α of a single-lobe material (``mirror``: 0); None for any other (``plastic``, ``diffuse``)."""
+    from ..errors import UserError
+    from ..materials import parse_material
+
+    try:
+        parsed = parse_material(material)
+    except (UserError, ValueError, TypeError):
+        return None
+    if parsed.kind == "mirror":
+        return 0.0
+    return float(parsed.alpha) if parsed.kind == "ggx" and parsed.alpha is not None else None
+
+
+def _rows(rows) -> list[dict]:
+    """The material rows of ``rows`` (a :class:`~harness.report.data.ReportData` or row dicts)."""
+    if hasattr(rows, "material_rows"):
+        return rows.material_rows
+    return [r for r in rows if (r.get("material") or "diffuse") != "diffuse"]
+
+
+def materials(rows) -> list[str]:
+    """The materials of the rows: single lobes by α (mirror first), then the others in order of appearance."""
+    names = list(dict.fromkeys(r["material"] for r in _rows(rows)))
+    lobes = sorted((m for m in names if material_alpha(m) is not None), key=material_alpha)
+    return lobes + [m for m in names if material_alpha(m) is None]
+
+
+def _label(material: str) -> str:
+    alpha = material_alpha(material)
+    if material == "mirror":
+        return "mirror (α = 0)"
+    return f"α = {alpha:g}" if alpha is not None else material
+
+
+def _groups(rows) -> list[tuple[str, str, str]]:
+    """(material, scene, envmap) of every material group, materials in :func:`materials` order."""
+    rows = _rows(rows)
+    order = {m: i for i, m in enumerate(materials(rows))}
+    seen = list(dict.fromkeys((r["material"], r["scene"], r["envmap"]) for r in rows))
+    return sorted(seen, key=lambda g: order[g[0]])
+
+
+def _curves(rows) -> dict:
+    """{(material, scene, envmap, glossy_method): {degree: row}} (split-sum: degree None)."""
+    out = {}
+    for r in _rows(rows):
+        degree = r.get("degree")
+        degree = None if degree is None or (isinstance(degree, float) and math.isnan(degree)) else int(degree)
+        out.setdefault((r["material"], r["scene"], r["envmap"], r.get("glossy_method")), {})[degree] = r
+    return out
+
+
+def _shown(cell: ErrorCell | None) -> float | None:
+    """A cell as decisions count it: its value when resolved, else its upper bound (None when neither)."""
+    if cell is None:
+        return None
+    v = cell.value if cell.resolved else cell.upper
+    return float(v) if v is not None and math.isfinite(float(v)) else None
+
+
+def _swept(rows) -> list[int]:
+    return sorted({int(r["degree"]) for r in _rows(rows) if r.get("degree") is not None
+                   and not (isinstance(r["degree"], float) and math.isnan(r["degree"]))})
+
+
+def best_zonal_method(rows, material: str) -> str | None:
+    """The zonal variant of ``material`` with the smallest median error over its groups at the largest degree.
+
+    Unresolved points count at their upper bound; None when the material has no zonal point. Ties go to
+    the first of :data:`ZONAL_METHODS` (the reflection vector before the dominant-direction lerps).
+    """
+    curves = _curves(rows)
+    scores = {}
+    for method in ZONAL_METHODS:
+        mine = [c for (m, _, _, g), c in curves.items() if m == material and g == method and c]
+        if not mine:
+            continue
+        top = max(d for c in mine for d in c if d is not None)
+        shown = [_shown(error_cell(c.get(top))) for c in mine]
+        shown = [s for s in shown if s is not None]
+        if shown:
+            scores[method] = float(np.median(shown))
+    return min(scores, key=lambda m: (scores[m], ZONAL_METHODS.index(m))) if scores else None
+
+
+# ------------------------------------------------------------------ degree needed
+@dataclass(frozen=True)
+class DegreeNeeded:
+    """The smallest swept degree from which the error stays within a threshold.
+
+    ``degree``: that degree, None when no swept degree qualifies; ``below``: the swept degree just under it
+    (None when it is the smallest swept), so a gap in the swept degrees shows as a range; ``largest``:
+    the largest swept degree (the text of "not reached").
+    """
+
+    degree: int | None
+    below: int | None
+    largest: int
+
+    def __str__(self) -> str:
+        if self.degree is None:
+            return f"> {self.largest}"
+        if self.degree == 0 or self.below == self.degree - 1:
+            return str(self.degree)
+        if self.below is None:
+            return f"≤ {self.degree}"
+        return f"{self.below + 1}–{self.degree}"
+
+
+def degree_needed(errors: dict, threshold: float) -> DegreeNeeded | None:
+    """The smallest swept degree at which, and at every larger swept degree, the error is <= ``threshold``.
+
+    Parameters
+    ----------
+    errors : dict
+        {degree: :class:`~harness.report.summary.ErrorCell` or None}, the swept degrees of one curve.
+        An unresolved cell counts at its one-sided 95 % upper bound (a bound above the threshold does
+        not show that the error is within it); a missing one counts as not within.
+    threshold : float
+        Relative error (0.01 = 1 %).
+
+    Returns
+    -------
+    DegreeNeeded or None
+        None for an empty curve.
+
+    Examples
+    --------
+    >>> from harness.report.summary import ErrorCell
+    >>> str(degree_needed({0: ErrorCell(0.5), 2: ErrorCell(0.04), 4: ErrorCell(0.02)}, 0.05))
+    '1–2'
+    >>> str(degree_needed({0: ErrorCell(0.5), 1: ErrorCell(0.2)}, 0.05))
+    '> 1'
+    """
+    degrees = sorted(errors)
+    if not degrees:
+        return None
+    found = None
+    for d in reversed(degrees):  # walk down while every degree from here on is within
+        shown = _shown(errors[d])
+        if shown is None or shown > threshold:
+            break
+        found = d
+    below = None
+    if found is not None:
+        i = degrees.index(found)
+        below = degrees[i - 1] if i > 0 else None
+    return DegreeNeeded(found, below, degrees[-1])
+
+
+def _span_text(cells) -> str | None:
+    """A range over envmaps as the findings state it (``lo–hi %``; ``at most hi %`` with any bound)."""
+    from .findings import _cell, _span
+
+    cells = [_cell(c.value, c.upper, c.resolved) for c in cells if c is not None]
+    cells = [c for c in cells if c is not None]
+    return _span(cells)[0] if cells else None
+
+
+def degrees_needed_table(rows, thresholds=THRESHOLDS) -> tuple[list[str], list[list]]:
+    """(header, rows) of the headline table: per material and envmap, the degree needed for each threshold.
+
+    Columns: material, scene, envmap, then :func:`degree_needed` of ``sh-exact-brdf`` per threshold, the
+    best zonal method (:func:`best_zonal_method`) and its degree needed per threshold, and the split-sum
+    error (one number a group: it has no degree). After each material's envmaps, an ``every map`` row
+    gives the degree at which all of them are within (``> L`` if one is not) and the split-sum range.
+    Cells: :class:`DegreeNeeded`, :class:`~harness.report.summary.ErrorCell`, text or None (``–``).
+    """
+    curves = _curves(rows)
+    pct = [_threshold_text(t) for t in thresholds]
+    header = (["material", "scene", "envmap"] + [f"{EXACT} {p}" for p in pct] + ["best zonal"]
+              + [f"zonal {p}" for p in pct] + ["split-sum error"])
+    table = []
+    by_material = {}
+    for material, scene, envmap in _groups(rows):
+        by_material.setdefault(material, []).append((scene, envmap))
+    for material, places in by_material.items():
+        best = best_zonal_method(rows, material)
+        lines = []
+        for scene, envmap in places:
+            exact = curves.get((material, scene, envmap, EXACT), {})
+            zonal = curves.get((material, scene, envmap, best), {}) if best else {}
+            split = curves.get((material, scene, envmap, SPLIT_SUM), {}).get(None)
+
+            def needed(curve):
+                cells = {d: error_cell(r) for d, r in curve.items() if d is not None}
+                return [degree_needed(cells, t) if cells else None for t in thresholds]
+
+            lines.append([material, scene, envmap] + needed(exact) + [best] + needed(zonal)
+                         + [error_cell(split)])
+        table += lines
+        if len(lines) > 1:
+            every = ([material, "", "every map"]
+                     + [_worst([ln[3 + k] for ln in lines]) for k in range(len(thresholds))] + [best]
+                     + [_worst([ln[4 + len(thresholds) + k] for ln in lines]) for k in range(len(thresholds))]
+                     + [_span_text(ln[-1] for ln in lines)])
+            table.append(every)
+    return header, table
+
+
+def _threshold_text(threshold: float) -> str:
+    return f"{100 * threshold:g} %"
+
+
+def _worst(cells) -> DegreeNeeded | None:
+    """The degree at which every curve is within: the largest, or not reached if one is not."""
+    cells = [c for c in cells if c is not None]
+    if not cells:
+        return None
+    missing = [c for c in cells if c.degree is None]
+    if missing:
+        return missing[0]
+    return max(cells, key=lambda c: c.degree)
+
+
+# ------------------------------------------------------------------ decomposition
+def decomposition_table(rows, degrees=DECOMPOSITION_DEGREES) -> tuple[list[str], list[list]]:
+    """(header, rows): the three parts of the glossy error per material and envmap, at ``degrees`` (those swept).
+
+    (a) ``n = v = r``: split-sum (exact prefiltering, the DFG table) against the reference; (b) truncation:
+    ``sh-exact-brdf`` against the reference, per degree; (c) zonal excess: the best zonal method against
+    ``sh-exact-brdf`` of the same degree (``rel_rmse_vs_sh_exact``: two deterministic images, no noise and
+    no bound), per degree; then the best zonal method's own error against the reference at the largest
+    shown degree.
+    """
+    curves = _curves(rows)
+    shown = [d for d in degrees if d in set(_swept(rows))]
+    header = (["material", "scene", "envmap", "(a) split-sum vs ref"] + [f"(b) trunc. L{d}" for d in shown]
+              + ["best zonal"] + [f"(c) zonal vs exact L{d}" for d in shown]
+              + ([f"zonal vs ref L{shown[-1]}"] if shown else []))
+    table = []
+    for material, scene, envmap in _groups(rows):
+        best = best_zonal_method(rows, material)
+        exact = curves.get((material, scene, envmap, EXACT), {})
+        zonal = curves.get((material, scene, envmap, best), {}) if best else {}
+        split = curves.get((material, scene, envmap, SPLIT_SUM), {}).get(None)
+        line = [material, scene, envmap, error_cell(split)] + [error_cell(exact.get(d)) for d in shown] + [best]
+        line += [_plain(zonal.get(d), "rel_rmse_vs_sh_exact") for d in shown]
+        if shown:
+            line.append(error_cell(zonal.get(shown[-1])))
+        table.append(line)
+    return header, table
+
+
+def _plain(row, metric):
+    if row is None or row.get(metric) is None or not math.isfinite(float(row[metric])):
+        return None
+    return ErrorCell(float(row[metric]))
+
+
+# ------------------------------------------------------------------ references
+def reference_z_table(groups: dict) -> tuple[list[str], list[list]]:
+    """(header, rows): the z-test of every material group's reference against Mitsuba, flagged at |z| > 3.
+
+    ``groups``: results.json ``groups``; a material group is one whose label has a third part
+    (``scene / envmap / material``). Columns: group, reference kind, its stated accuracy, the Mitsuba GT's
+    spp and noise, z, and ``|z| > 3`` (yes: the reference or the GT is wrong beyond noise).
+    """
+    header = ["group", "reference", "accuracy", "Mitsuba spp", "Mitsuba noise", "z vs Mitsuba", f"|z| > {Z_FLAG:g}"]
+    table = []
+    for label, g in groups.items():
+        if label.count(" / ") < 2:
+            continue
+        ref = g.get("reference") or {}
+        z = ref.get("z_vs_mitsuba")
+        used = ref.get("used")
+        kind = (ref.get("convex") and f"exact ({ref['convex']})") if used else "mitsuba GT"
+        table.append([label, kind or "exact", _plain(ref, "accuracy") if used else None,
+                      str(ref.get("mitsuba_spp", g.get("spp", "–"))), _plain(ref, "mitsuba_noise_rel_rmse"),
+                      None if z is None else f"{z:+.2f}",
+                      None if z is None else ("YES" if abs(z) > Z_FLAG else "no")])
+    return header, table
+
+
+# ------------------------------------------------------------------ the finding
+def glossy_finding(rows, *, alpha: float = FOCUS_ALPHA, degree: int = FOCUS_DEGREE):
+    """The findings sentence of the glossy part (a :class:`~harness.report.findings.Finding`), or None.
+
+    At the GGX lobe whose α is nearest ``alpha`` (ties: the smaller) and the degree ``degree`` (else the
+    largest swept degree below it, else the smallest swept): the range over its groups' envmaps of the
+    ``sh-exact-brdf`` error and of the best zonal method's (:func:`best_zonal_method`), the split-sum
+    range, and the degree from which ``sh-exact-brdf`` is within 5 % on every map (:func:`degree_needed`).
+    Ranges as :func:`harness.report.findings.findings` states them (``at most`` with any bound).
+    """
+    from .findings import Finding, _cell, _span
+
+    rows = _rows(rows)
+    lobes = [m for m in materials(rows) if material_alpha(m) not in (None, 0.0)]
+    if not lobes:
+        return None
+    material = min(lobes, key=lambda m: (abs(material_alpha(m) - alpha), material_alpha(m)))
+    curves = {k: c for k, c in _curves(rows).items() if k[0] == material}
+    exact = {k[1:3]: c for k, c in curves.items() if k[3] == EXACT}
+    if not exact:
+        return None
+    swept = sorted({d for c in exact.values() for d in c if d is not None})
+    at = max([d for d in swept if d <= degree] or swept[:1])
+    best = best_zonal_method(rows, material)
+
+    def span(method):
+        wanted = None if method == SPLIT_SUM else at  # split-sum: one point a group, no degree
+        points = [c[wanted] for k, c in curves.items() if k[3] == method and wanted in c]
+        cells = [_cell(r.get("rel_rmse_debiased"), r.get("rel_rmse_upper"), r.get("resolved", True) is not False)
+                 for r in points]
+        cells = [c for c in cells if c is not None]
+        return _span(cells) if cells else (None, None)
+
+    scenes = sorted({k[0] for k in exact})
+    n_maps = len(exact)
+    exact_text, exact_n = span(EXACT)
+    text = (f"Glossy: on a GGX {_names(scenes)} of α = {material_alpha(material):g} ({n_maps} map"
+            f"{'' if n_maps == 1 else 's'}), degree {at}'s error is {exact_text} with the exact BRDF "
+            f"({EXACT}, the truncation error alone)")
+    numbers = {"material": material, "degree": at, "maps": n_maps, "exact": exact_n, "best_zonal": best}
+    if best:
+        zonal_text, zonal_n = span(best)
+        if zonal_text:
+            text += f" and {zonal_text} with {best}"
+            numbers["zonal"] = zonal_n
+    split_text, split_n = span(SPLIT_SUM)
+    if split_text:
+        text += f"; split-sum's is {split_text}"
+        numbers["split_sum"] = split_n
+    every = _worst([degree_needed({d: error_cell(r) for d, r in c.items() if d is not None}, 0.05)
+                    for c in exact.values()])
+    numbers["exact_5pct_every_map"] = None if every is None else every.degree
+    if every is not None:
+        text += ("; no swept degree (up to " + str(every.largest) + f") puts {EXACT} within 5 % on every map"
+                 if every.degree is None else f"; {EXACT} is within 5 % on every map from degree {every}")
+    return Finding("glossy", text + ".", numbers)
+
+
+def _names(items) -> str:
+    items = list(items)
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
+# ------------------------------------------------------------------ figures
+def _lobe_curves(rows):
+    """The single-lobe materials in α order and their colours (viridis, mirror darkest)."""
+    from .plots import _plt
+
+    lobes = [m for m in materials(rows) if material_alpha(m) is not None]
+    colors = _plt().cm.viridis(np.linspace(0, 0.9, max(len(lobes), 1)))
+    return lobes, dict(zip(lobes, colors))
+
+
+def error_vs_degree_figure(rows) -> bytes | None:
+    """Error vs SH degree per envmap (columns), one curve per α: ``sh-exact-brdf`` (top), best zonal (bottom).
+
+    Filled markers where resolved, open ``v`` at the 95 % upper bound where not (:func:`harness.report.plots._curve`);
+    dotted levels: each α's split-sum error (an open ``v`` at the right edge when that is a bound).
+    """
+    from .plots import _add_levels, _curve, _degree_axis, _plt, _png
+
+    rows = _rows(rows)
+    lobes, colors = _lobe_curves(rows)
+    curves = _curves(rows)
+    places = list(dict.fromkeys((s, e) for m, s, e in _groups(rows) if m in lobes))
+    if not lobes or not places:
+        return None
+    best = {m: best_zonal_method(rows, m) for m in lobes}
+    plt = _plt()
+    n = len(places)
+    fig, axes = plt.subplots(2, n, figsize=(2.9 * n + LEGEND_INCHES + 0.6, 5.6), squeeze=False, sharey=True)
+    top = max(_swept(rows))
+    any_bound = False
+    for j, (scene, envmap) in enumerate(places):
+        for i, which in enumerate((EXACT, "zonal")):
+            ax = axes[i, j]
+            levels = []
+            for material in lobes:
+                method = EXACT if which == EXACT else best[material]
+                curve = curves.get((material, scene, envmap, method), {})
+                points = [dict(r, degree=d) for d, r in curve.items() if d is not None]
+                label = _label(material) + ("" if which == EXACT or not method else f" ({method})")
+                if points:
+                    _curve(ax, points, "degree", "rel_rmse_debiased", "o-", color=colors[material], ms=2.5,
+                           lw=1.1, label=label if j == 0 else None)
+                    any_bound |= any(r.get("resolved", True) is False for r in points)
+                split = curves.get((material, scene, envmap, SPLIT_SUM), {}).get(None)
+                cell = _shown(error_cell(split))
+                if cell is not None and cell > 0:
+                    levels.append((cell, colors[material], 0))
+                    if split.get("resolved", True) is False:
+                        ax.plot([top], [cell], "v", mfc="none", mec=colors[material], ms=5, ls="none")
+                        any_bound = True
+            _add_levels(ax, levels)
+            title = f"{envmap} ({scene})" if i == 0 else ""
+            _degree_axis(ax, title, f"{EXACT if which == EXACT else 'best zonal'}\nrel_rmse_debiased"
+                         if j == 0 else "")
+            if i == 0:
+                ax.tick_params(labelbottom=False)
+                ax.set_xlabel("")
+    axes[0, -1].plot([], [], "k:", lw=0.8, label="split-sum (per α)")
+    if any_bound:
+        axes[0, -1].plot([], [], "v", mfc="none", mec="k", ls="none", label="unresolved: 95 % upper bound")
+    for i in range(2):  # one legend a row, right of its last panel: the zonal row names each α's method
+        handles, labels = axes[i, 0].get_legend_handles_labels()
+        if i == 0 and n > 1:
+            more = axes[0, -1].get_legend_handles_labels()
+            handles, labels = handles + more[0], labels + more[1]
+        axes[i, -1].legend(handles, labels, loc="upper left", bbox_to_anchor=(1.03, 1.0), fontsize=6.5,
+                           frameon=False)
+    fig.suptitle("Glossy error vs SH degree, one curve per α", fontsize=10)
+    return _png_right(fig, LEGEND_INCHES)
+
+
+LEGEND_INCHES = 2.1  # the legends' strip right of the panels ("α = 0.05 (zonal-frostbite)" at 6.5 pt)
+
+
+def _png_right(fig, legend_inches: float) -> bytes:
+    """The figure as a compact PNG (:func:`harness.report.plots.figure_png`), room on the right for legends."""
+    width, height = fig.get_size_inches()
+    return _finish(fig, left=0.8 / width, right=1 - legend_inches / width, bottom=0.5 / height,
+                   top=1 - 0.55 / height, wspace=0.12, hspace=0.3)
+
+
+def _finish(fig, **margins) -> bytes:
+    """Plain log labels (2 and 5 as well on axes spanning under two decades, as the opening figures do),
+    the margins, and the compact PNG."""
+    from matplotlib.ticker import LogLocator
+
+    from .plots import _plain_log_labels, figure_png
+
+    _plain_log_labels(fig)
+    for ax in fig.axes:
+        lo, hi = ax.get_ylim()
+        if ax.get_yscale() == "log" and lo > 0 and math.log10(hi / lo) < 2:
+            ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    fig.subplots_adjust(**margins)
+    return figure_png(fig)
+
+
+def decomposition_figure(rows) -> bytes | None:
+    """One panel per material: the parts of its error vs degree, median over envmaps, min-max band.
+
+    Solid: the truncation error (``sh-exact-brdf`` against the reference); dashed: the best zonal method
+    against the reference; dash-dot: the zonal excess (zonal against ``sh-exact-brdf``, noise-free);
+    dotted level: split-sum against the reference (the n = v = r error). An unresolved point enters the
+    median at its upper bound and draws an open ``v``.
+    """
+    from .plots import _add_bands, _degree_axis, _plt
+
+    rows = _rows(rows)
+    names = materials(rows)
+    if not names:
+        return None
+    curves = _curves(rows)
+    plt = _plt()
+    n_cols = min(len(names), 4)
+    n_rows = math.ceil(len(names) / n_cols)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(3.2 * n_cols, 2.7 * n_rows + 0.4), squeeze=False)
+    styles = {"trunc": ("tab:blue", "o-", f"(b) truncation: {EXACT} vs ref"),
+              "zonal": ("tab:orange", "s--", "best zonal vs ref"),
+              "excess": ("tab:green", "^-.", "(c) zonal vs sh-exact-brdf"),
+              "split": ("tab:red", ":", "(a) n = v = r: split-sum vs ref")}
+    for k, material in enumerate(names):
+        ax = axes[k // n_cols, k % n_cols]
+        best = best_zonal_method(rows, material)
+        mine = {key[1:]: c for key, c in curves.items() if key[0] == material}
+        series = {"trunc": [c for (s, e, g), c in mine.items() if g == EXACT],
+                  "zonal": [c for (s, e, g), c in mine.items() if g == best] if best else [],
+                  "excess": [c for (s, e, g), c in mine.items() if g == best] if best else []}
+        bands, band_colors = [], []
+        for part, cs in series.items():
+            color, style, label = styles[part]
+            by_d = {}
+            for c in cs:
+                for d, r in c.items():
+                    if d is None:
+                        continue
+                    if part == "excess":
+                        v, ok = r.get("rel_rmse_vs_sh_exact"), True
+                    else:
+                        v, ok = _shown(error_cell(r)), r.get("resolved", True) is not False
+                    if v is not None and math.isfinite(v) and v > 0:
+                        by_d.setdefault(d, []).append((float(v), ok))
+            ds = sorted(by_d)
+            if not ds:
+                continue
+            med = [float(np.median([v for v, _ in by_d[d]])) for d in ds]
+            bands.append(list(zip(ds, [min(v for v, _ in by_d[d]) for d in ds]))
+                         + list(zip(ds[::-1], [max(v for v, _ in by_d[d]) for d in ds[::-1]])))
+            band_colors.append(color)
+            ax.plot(ds, med, style, color=color, ms=2.5, lw=1.1, label=label if k == 0 else None)
+            bounds = [(d, max(v for v, ok in by_d[d] if not ok)) for d in ds if any(not ok for _, ok in by_d[d])]
+            if bounds:
+                ax.plot(*zip(*bounds), "v", mfc="none", mec=color, ms=5, ls="none")
+        _add_bands(ax, bands, band_colors, alpha=0.12)
+        split_rows = [c.get(None) for (s, e, g), c in mine.items() if g == SPLIT_SUM and c.get(None)]
+        splits = [(_shown(error_cell(r)), r.get("resolved", True) is not False) for r in split_rows]
+        splits = [(v, ok) for v, ok in splits if v is not None and v > 0]
+        if splits:
+            color, style, label = styles["split"]
+            values = [v for v, _ in splits]
+            ax.axhspan(min(values), max(values), color=color, alpha=0.08, lw=0)
+            ax.axhline(float(np.median(values)), color=color, ls=":", lw=1.1, label=label if k == 0 else None)
+            bounds = [v for v, ok in splits if not ok]
+            if bounds:
+                ax.plot([max(_swept(rows))], [max(bounds)], "v", mfc="none", mec=color, ms=5, ls="none")
+        scenes = sorted({s for (s, e, g) in mine})
+        _degree_axis(ax, f"{material} ({', '.join(scenes)})" + (f"; {best}" if best else ""),
+                     "relative RMS" if k % n_cols == 0 else "")
+    for k in range(len(names), axes.size):
+        axes[k // n_cols, k % n_cols].axis("off")
+    handles, labels = [], []
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.suptitle("Decomposition of the glossy error (median over envmaps, band: min–max)", fontsize=10)
+    width, height = fig.get_size_inches()
+    return _finish(fig, left=0.8 / width, right=0.99, bottom=0.85 / height, top=1 - 0.5 / height,
+                   wspace=0.3, hspace=0.5)
+
+
+# ------------------------------------------------------------------ images
+def _tile_cell(images: Path, name: str, caption: str) -> str:
+    from .page import tile
+
+    img = tile(images, name, f"{name}: {caption}")
+    return f"<td>{img}<div class='tilelabel'>{html.escape(caption)}</div></td>" if img else "<td></td>"
+
+
+def _error_caption(row) -> str:
+    cell = error_cell(row)
+    return "" if cell is None else str(cell)
+
+
+def image_grid(images: Path, rows, scene_envmap_groups, envmap: str, gt_names: dict) -> str | None:
+    """Rows = materials under ``envmap``; columns GT | reference | zonal L2/L8/L16 | split-sum | sh-exact-brdf
+    L8, then the error maps of the shaded columns; each tile captioned with its error against the reference."""
+    from ..io_utils import image_stem
+    from .page import LEGEND  # noqa: F401  (the section states the legend once)
+
+    curves = _curves(rows)
+    degrees = [d for d in IMAGE_DEGREES if d in set(_swept(rows))]
+    exact_degree = 8 if 8 in degrees else (degrees[-1] if degrees else None)
+    shaded = ([("zonal", d, f"zonal L{d}") for d in degrees] + [(SPLIT_SUM, None, "split-sum")]
+              + ([(EXACT, exact_degree, f"{EXACT} L{exact_degree}")] if exact_degree is not None else []))
+    head = "<tr><th></th><th>GT (Mitsuba)</th><th>reference</th>" + "".join(
+        f"<th>{html.escape(label)}</th>" for _, _, label in shaded) + "<th></th>" + "".join(
+        f"<th>{html.escape(label)} error</th>" for _, _, label in shaded) + "</tr>"
+    body, any_tile = [], False
+    for material, scene, env in scene_envmap_groups:
+        if env != envmap:
+            continue
+        stem = f"{image_stem(scene, env)}__{material.replace(':', '-')}"
+        gt = (gt_names.get(f"{scene}/{env}") or {}).get(material) or f"{image_stem(scene, env)}__gt-" \
+            f"{material.replace(':', '-')}.png"
+        cells = [_tile_cell(images, gt, "GT"), _tile_cell(images, f"{stem}-reference.png", "reference")]
+        errors = []
+        for method, degree, label in shaded:
+            row = curves.get((material, scene, env, method), {}).get(degree)
+            name = f"{stem}-{method}" + ("" if degree is None else f"__L{degree}")
+            caption = f"{label}: {_error_caption(row)}" if row else label
+            cells.append(_tile_cell(images, f"{name}.png", caption))
+            errors.append(_tile_cell(images, f"{name}__error.png", caption))
+        if any("<img" in c for c in cells + errors):
+            any_tile = True
+        body.append(f"<tr><th class='l'>{html.escape(_label(material))}<br><small>{html.escape(material)}, "
+                    f"{html.escape(scene)}</small></th>" + "".join(cells) + "<td></td>" + "".join(errors) + "</tr>")
+    if not any_tile:
+        return None
+    return f"<table class='tiles glossytiles'>{head}{''.join(body)}</table>"
+
+
+# ------------------------------------------------------------------ the section
+STYLE = ".glossytiles .tilelabel{font-size:.72em;max-width:128px;margin:auto}"
+
+
+def section(data, doc: dict, images: Path, figures=None) -> str:
+    """The page's "Glossy materials" section ('' without material rows).
+
+    ``data``: the :class:`~harness.report.data.ReportData`; ``doc``: results.json; ``figures``: the page's
+    :class:`~harness.report.parallel.FigurePool` (its keys ``("glossy", "degree")`` and
+    ``("glossy", "decomposition")``), or None to draw here.
+    """
+    from .page import LEGEND, _figure, _table
+    from .parallel import drawn
+
+    rows = _rows(data)
+    if not rows:
+        return ""
+    groups = doc.get("groups") or {}
+    swept = _swept(rows)
+    top = max(swept) if swept else None
+    parts = ["<h2>Glossy materials</h2>",
+             "<p>The material axis of the sweep: Mitsuba's GGX conductor (<code>ggx:α</code>, F = 1, uncorrelated "
+             "Smith G), the mirror (drawn as α = 0) and other materials on the sphere and the scenes named, each "
+             "lit by the exact projection's coefficients truncated to each degree and shaded by "
+             f"<b>{EXACT}</b> (the SH lighting against the exact BRDF: the truncation error alone, the best any SH "
+             "method can do), the <b>zonal</b> methods (the lobe's zonal coefficients at the reflection vector, or at "
+             "the Frostbite / Filament dominant direction, times the DFG table) and <b>split-sum</b> (the engines' "
+             "prefiltered map at the reflection vector times the same DFG table: no SH, no degree). "
+             "Error = relative RMS against the group's reference (the deterministic glossy reference on convex "
+             "scenes, z-tested against Mitsuba below), noise-debiased; <code>&lt; x %</code> is an unresolved "
+             "point's 95 % upper bound. The best zonal method of a material is the one with the smallest median "
+             f"error over its envmaps at degree {top}.</p>"]
+    parts.append(_figure(drawn(figures, ("glossy", "degree"), error_vs_degree_figure, rows),
+                         "Error vs SH degree, one curve per α, per envmap: top sh-exact-brdf, bottom the best zonal "
+                         "method of each α (named in the legend); dotted: each α's split-sum error; open ▽: "
+                         "unresolved, at its 95 % upper bound."))
+    header, table = degrees_needed_table(rows)
+    thresholds = ", ".join(_threshold_text(t) for t in THRESHOLDS)
+    parts += [f"<h3>Degree needed for {thresholds}</h3>",
+              f"<p>Per material and envmap: the smallest swept degree from which the error stays within the "
+              f"threshold at every larger swept degree (swept: {_degree_list(swept)}); "
+              f"<code>&gt; {top}</code>: not within at degree {top}, the largest swept; a range such as "
+              "<code>5–8</code> where the degrees between were not swept. Unresolved points count at their upper "
+              "bound. The split-sum error has no degree. <i>every map</i>: the degree at which all of the "
+              "material's envmaps are within.</p>", _table(header, table, left=3)]
+    header, table = decomposition_table(rows)
+    parts += ["<h3>Decomposition of the glossy error</h3>",
+              "<p>(a) the n = v = r error: split-sum (exact prefiltering of the full-resolution map, the DFG table) "
+              f"against the reference; (b) the truncation error: {EXACT} against the reference; (c) what the zonal "
+              f"approximation adds: the best zonal method against {EXACT} of the same degree (two deterministic "
+              "images: no noise, no bound); last, the best zonal method against the reference. All relative to the "
+              "reference's RMS.</p>", _table(header, table, left=3),
+              _figure(drawn(figures, ("glossy", "decomposition"), decomposition_figure, rows),
+                      "Per material: truncation (sh-exact-brdf vs reference), the best zonal method vs reference, "
+                      "and the zonal excess (zonal vs sh-exact-brdf), median over envmaps with the min–max band; "
+                      "dotted: split-sum vs reference (median, band: min–max).")]
+    gt_names = (doc.get("figures") or {}).get("material_gt_images") or {}
+    envmaps = list(dict.fromkeys(e for _, _, e in _groups(rows)))
+    grids = []
+    for k, envmap in enumerate(envmaps):
+        grid = image_grid(images, rows, _groups(rows), envmap, gt_names)
+        if grid:
+            grids.append(f"<details{' open' if k == 0 else ''}><summary>{html.escape(envmap)}</summary>{grid}"
+                         "</details>")
+    if grids:
+        parts += ["<h3>Images: where the highlights are</h3>",
+                  "<p>Rows: materials; columns: the Mitsuba ground truth, the reference that judged the points, "
+                  f"zonal at degree {', '.join(str(d) for d in IMAGE_DEGREES if d in swept)}, split-sum and "
+                  f"{EXACT}, then their error maps against the reference ({LEGEND}). The sweep writes the glossy "
+                  "images as tone-mapped PNG (no linear copy), so these tiles keep the sweep's exposure; they are "
+                  "its files in <code>images/</code>, loaded when shown.</p>", *grids]
+    header, table = reference_z_table(groups)
+    if table:
+        flagged = sum(1 for line in table if line[-1] == "YES")
+        parts += ["<h3>The glossy references against Mitsuba</h3>",
+                  f"<p>Per material group: the debiased z of the reference against the Mitsuba GT of the same "
+                  f"material (Mitsuba stays the arbiter); |z| &gt; {Z_FLAG:g} is flagged: "
+                  f"{flagged} of {len(table)} groups.</p>", _table(header, table, left=2)]
+    return "\n".join(p for p in parts if p)
+
+
+def _degree_list(degrees) -> str:
+    degrees = sorted(degrees)
+    if degrees and degrees == list(range(degrees[0], degrees[-1] + 1)) and len(degrees) > 2:
+        return f"{degrees[0]}–{degrees[-1]}"
+    return ", ".join(map(str, degrees))
+
+
+def figure_jobs(rows) -> list:
+    """[(key, "module:function", args)] of the section's figures, for the page's figure pool."""
+    if not _rows(rows):
+        return []
+    return [(("glossy", "degree"), "glossy:error_vs_degree_figure", ("material_rows",)),
+            (("glossy", "decomposition"), "glossy:decomposition_figure", ("material_rows",))]
+
+
+def markdown(data, groups: dict) -> list[str]:
+    """summary.md lines of the glossy part ([] without material rows): the headline table, the
+    decomposition and the references' z."""
+    rows = _rows(data)
+    if not rows:
+        return []
+    lines = []
+    for title, intro, (header, table) in [
+            ("Glossy materials: degree needed for 1 %, 5 %, 10 %",
+             "Smallest swept degree from which the error stays within the threshold (`> L`: not within at the "
+             "largest swept degree L); unresolved points at their upper bound; split-sum has no degree.",
+             degrees_needed_table(rows)),
+            ("Glossy materials: decomposition",
+             "(a) split-sum vs reference (n = v = r); (b) sh-exact-brdf vs reference (truncation); (c) best zonal "
+             "vs sh-exact-brdf (what the zonal approximation adds).", decomposition_table(rows)),
+            ("Glossy references against Mitsuba", f"Debiased z of each reference against its Mitsuba GT; "
+             f"|z| > {Z_FLAG:g} flagged.", reference_z_table(groups))]:
+        if not table:
+            continue
+        lines += ["", f"## {title}", "", intro, "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        lines += ["| " + " | ".join(format_cell(v) for v in line) + " |" for line in table]
+    return lines
