@@ -271,6 +271,19 @@ def test_sh_source_reproduces_the_bitmap_it_was_sampled_from(variant):
         assert _rel_rmse(rules["sh"][0], rules["bitmap"][0]) < bound, (material, rules["bitmap"][1], rules["sh"][1])
 
 
+def test_a_plain_callable_radiance_is_integrated_like_the_traced_one(variant):
+    from harness.sh.basis import sh_basis
+
+    coefficients = synthetic.band_limited_coefficients(4)
+    n = _directions(300)
+    wo = _views(n)
+    for material in (ggx(0.2), plastic(0.4), MIRROR):
+        traced = gr.glossy_radiance(material, gr.SHRadiance(coefficients), n, wo)
+        called = gr.glossy_radiance(material, lambda d: sh_basis(d, 4) @ coefficients, n, wo)
+        # the same rule; float32 SH sums in the kernel against float64 numpy ones
+        assert _rel_rmse(called, traced) < 1e-5
+
+
 def test_constant_sh_radiance_gives_the_constant_maps_furnace(variant):
     n = _directions(256)
     wo = _views(n)
@@ -352,6 +365,6 @@ def test_unsupported_inputs_are_refused_with_the_fix(variant):
     with pytest.raises(TypeError, match="material must be a Mitsuba BSDF dict"):
         gr.glossy_radiance("ggx:0.1", env, n, n)
     with pytest.raises(TypeError, match="radiance source"):
-        gr.glossy_radiance(ggx(0.1), lambda d: d, n, n)
+        gr.glossy_radiance(ggx(0.1), "city", n, n)
     with pytest.raises(ValueError, match="grid must be an integer >= 1"):
         gr.glossy_radiance(ggx(0.1), env, n, n, grid=0)

@@ -16,7 +16,10 @@ Mitsuba's ``envmap`` emitter evaluates it (:meth:`harness.envmap.Environment.eva
 DESIGN.md section 3; ``to_world`` included), or :class:`SHRadiance`, an
 SH-reconstructed lighting in the project's basis (the issue's
 ``sh-exact-brdf`` method: the error due to truncating the lighting alone;
-negative SH radiance is integrated as it is). No visibility: on a convex
+negative SH radiance is integrated as it is), or any callable
+``radiance(directions (N, 3) world frame) -> (N, 3)`` (called with numpy
+arrays once per grid point; slower than the two traced ones, and not
+cacheable). No visibility: on a convex
 shape this is the path-traced truth (``max_depth = 2`` and -1 agree there),
 as for the irradiance reference.
 
@@ -83,15 +86,22 @@ strided pixels) between the rule and its refinement (twice the grid points
 per side, a quarter of the tolerance with four times the points: blocks half
 the size); while it exceeds ``target_accuracy`` (:data:`TARGET_ACCURACY`)
 the image is recomputed one refinement finer (at most :data:`MAX_REFINE`).
-The mirror's is its float32 lookup against the float64 one. Measured at
-1000 random points and views (rule against two refinements finer): GGX
-alpha 0.5 (map rule) 3e-4 to 1.3e-3 on the five bundled maps; alpha 0.1
-(lobe rule) 1e-3 (studio) to 7e-3 (city, sunset) and 2.5e-2 (forest,
-courtyard: fine texture the 16 x 16 grid does not resolve; 1e-2 at 32 x 32);
-roughplastic alpha 0.5 6.5e-4 (city) and 1.6e-3 (studio), alpha 0.1 3e-3 to
-4e-3. The white furnace (a constant map) agrees with
-:func:`harness.materials.dfg.directional_albedo` (Mitsuba's separable Smith
-G) to 4e-4 at alpha 0.5 and 3e-4 at alpha 0.1 after one refinement.
+The mirror's is its float32 lookup against the float64 one.
+
+Measured on 64^2 sphere images (2 x 2 sub-samples) of the five bundled maps,
+the first rule against two refinements finer: GGX alpha 0.5 (map rule)
+2.9e-4 to 7.4e-4; alpha 0.1 (lobe rule) 6.0e-4 (studio), 2.7e-3 (city),
+4.2e-3 (sunset), 4.4e-3 (courtyard), 6.0e-3 (forest: fine texture a 16 x 16
+grid does not resolve); roughplastic alpha 0.5 2.1e-4 to 4.9e-4, alpha 0.1
+4.3e-4 to 2.6e-3. The true error was 1.1 to 1.9 times the difference to the
+next refinement, and 3.7 times for courtyard's plastic at alpha 0.1: hence
+the factor 4. The white furnace (a constant map) agrees
+with :func:`harness.materials.dfg.directional_albedo` (Mitsuba's separable
+Smith G) to 4e-4 at alpha 0.5 and 3e-4 at alpha 0.1 after one refinement. A
+known first-order error: a block point straddling a sub-sample's horizon
+counts wholly above or below it, which is most of the map rule's error under
+a constant map (3.7e-4 at alpha 0.5, resolved by Mitsuba at 4096 spp on a
+32^2 sphere, z = 6).
 
 Neither rule is the pixel's box-filter integral where the reflected image
 varies fast within a pixel (a mirror, a sun's highlight at low alpha): like
@@ -115,10 +125,13 @@ DEFAULT_GRID = 16
 MAX_REFINE = 1
 # sub-samples re-run one refinement finer to state the accuracy
 CHECK_SAMPLES = 1024
-# the stated accuracy is this many times the difference to the next refinement (measured: the true
-# error was 0.9-1.4x the difference at random normals and views on the bundled maps)
-ACCURACY_SAFETY = 2.0
-TARGET_ACCURACY = 2e-3
+# the stated accuracy is this many times the difference to the next refinement: measured on 64^2 sphere
+# images (5 bundled maps x GGX 0.1, 0.5, plastic 0.1, 0.5; truth: two refinements finer) the true error
+# was 1.1-1.9 times the difference, and 3.7 times on courtyard's plastic at alpha 0.1
+ACCURACY_SAFETY = 4.0
+# the image is refined (up to MAX_REFINE times) while its stated accuracy is above this; a caller judging
+# smaller errors passes its own target
+TARGET_ACCURACY = 5e-3
 SAMPLE_CHUNK = 1 << 16
 # bitmap texels brighter than this many times the map's mean radiance (largest channel) are integrated
 # over their own bilinear cells (BrightPart), the rest of the map by the BRDF-lobe grid ("lobe" rule);
@@ -452,13 +465,19 @@ class SHRadiance:
 
 
 def as_radiance(source):
-    """A radiance source: an Environment becomes :class:`BitmapRadiance`; one with ``eval_dr`` is kept."""
-    if hasattr(source, "eval_dr"):
+    """A radiance source: an Environment becomes :class:`BitmapRadiance`; anything callable is kept.
+
+    A source with ``eval_dr`` (:class:`BitmapRadiance`, :class:`SHRadiance`) is
+    traced into the kernel; a plain callable ``radiance(directions (N, 3) world
+    frame) -> (N, 3)`` is called with numpy arrays once per grid point (slower:
+    one kernel launch and one call each), and is integrated by the grid alone.
+    """
+    if hasattr(source, "eval_dr") or (callable(source) and not hasattr(source, "bitmap")):
         return source
     if hasattr(source, "bitmap") and hasattr(source, "to_world"):
         return BitmapRadiance(source)
-    raise TypeError(f"radiance source must be an Environment, BitmapRadiance or SHRadiance, got "
-                    f"{type(source).__name__}")
+    raise TypeError(f"radiance source must be an Environment, BitmapRadiance, SHRadiance or a callable of (N, 3) "
+                    f"world directions, got {type(source).__name__}")
 
 
 # --------------------------------------------------------------------------- materials
@@ -644,7 +663,8 @@ def _lobe_sum(bsdf, lobe: Lobe, radiance, points, normals: np.ndarray, wo: np.nd
             distr = mi.MicrofacetDistribution(mi.MicrofacetType.GGX if lobe.ggx else mi.MicrofacetType.Beckmann,
                                               float(lobe.alpha), False)
 
-        def grid_body(k, acc):
+        def grid_weight(k):
+            """(wi in the local frame, f cos times the rule's weight over the density) of grid point k."""
             s_, x, w = _grid_point(m, k, grid, nodes)
             sin_p, cos_p = dr.sincos(2.0 * math.pi * s_)
             if glossy:
@@ -662,11 +682,25 @@ def _lobe_sum(bsdf, lobe: Lobe, radiance, points, normals: np.ndarray, wo: np.nd
                 jacobian = m.Float(2.0 * math.pi)
                 ok = front & (x > 0)
             value = bsdf.eval(ctx, si, wi)
-            lw = radiance.eval_dr(frame.to_world(wi))
             scale = dr.select(ok & dr.isfinite(jacobian), w * (1.0 / grid) * jacobian, 0.0)
-            return k + 1, dr.fma(mi.Vector3f(value.x * lw.x, value.y * lw.y, value.z * lw.z), scale, acc)
+            return wi, mi.Vector3f(value.x * scale, value.y * scale, value.z * scale)
 
-        _, acc = dr.while_loop((dr.zeros(m.UInt32, count), acc), lambda k, acc: k < n_points, grid_body)
+        if hasattr(radiance, "eval_dr"):
+            def grid_body(k, acc):
+                wi, weight = grid_weight(k)
+                lw = radiance.eval_dr(frame.to_world(wi))
+                return k + 1, dr.fma(weight, lw, acc)
+
+            _, acc = dr.while_loop((dr.zeros(m.UInt32, count), acc), lambda k, acc: k < n_points, grid_body)
+        else:  # a plain callable of numpy directions: one kernel and one call per grid point
+            total = np.zeros((count, 3), np.float64)
+            for k in range(n_points):
+                wi, weight = grid_weight(dr.full(m.UInt32, k, count))
+                d = frame.to_world(wi)
+                dr.eval(d, weight)
+                lw = np.asarray(radiance(np.asarray(d, np.float64).T), np.float64).reshape(count, 3)
+                total += np.asarray(weight, np.float64).T * lw
+            acc = acc + mi.Vector3f(backend.aligned(total.T, np.float32))
     if points is not None:
         directions, weights, n_bright = points
 
@@ -691,7 +725,12 @@ def _mirror(bsdf, radiance, normals: np.ndarray, wo: np.ndarray) -> np.ndarray:
     count = normals.shape[0]
     frame, si = _surface(normals, wo)
     bs, weight = bsdf.sample(mi.BSDFContext(), si, 0.5, mi.Point2f(0.5, 0.5))
-    lw = radiance.eval_dr(frame.to_world(bs.wo))
+    if hasattr(radiance, "eval_dr"):
+        lw = radiance.eval_dr(frame.to_world(bs.wo))
+    else:
+        d = frame.to_world(bs.wo)
+        dr.eval(d)
+        lw = mi.Vector3f(backend.aligned(np.asarray(radiance(np.asarray(d, np.float64).T), np.float64).T, np.float32))
     ok = (si.wi.z > 0) & (bs.wo.z > 0)
     return _to_numpy(dr.select(ok, mi.Vector3f(weight.x * lw.x, weight.y * lw.y, weight.z * lw.z), 0.0), count)
 
@@ -1034,6 +1073,9 @@ def cached_glossy_reference_image(gbuffer, radiance, material, assets, **options
     options = dict(options)
     options.setdefault("eye", camera_origin(assets))
     source = as_radiance(radiance)
+    if not hasattr(source, "key"):
+        raise TypeError("a plain radiance callable has no content to key the cache with; use BitmapRadiance or "
+                        "SHRadiance, or glossy_reference_image (uncached)")
     spec = bsdf_dict(material)
     cache = ArrayCache(cache_directory(), label="glossy-reference", format=CACHE_FORMAT,
                        dtypes={"samples": np.float64, "continuous": bool})
