@@ -38,6 +38,9 @@ def add_parser(sub):
     p.add_argument("--validate", type=int, default=1, metavar="N",
                    help="Mitsuba z-test of the references on N truths, evenly spread (default 1; 0: none)")
     p.add_argument("--no-diagnosis", action="store_true", help="skip the hypothesis-testing diagnosis")
+    p.add_argument("--diagnose", type=int, default=50, metavar="N",
+                   help="diagnose at most N SH predictions, evenly spread over the set (default 50; a second or "
+                        "two each)")
     p.add_argument("--executor", choices=("local", "dask"), default="local",
                    help="local (in process, default) or dask (a LocalCluster, or --scheduler): one task per truth")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="join an existing Dask cluster")
@@ -59,7 +62,10 @@ def run(args) -> int:
         raise UserError(f"--validate must be >= 0, got {args.validate}")
     if args.workers is not None and args.workers < 1:
         raise UserError(f"--workers must be >= 1, got {args.workers}")
-    config = ScoreConfig(protocol=protocol.name, convention=args.convention, diagnose=not args.no_diagnosis)
+    if args.diagnose < 0:
+        raise UserError(f"--diagnose must be >= 0, got {args.diagnose}")
+    config = ScoreConfig(protocol=protocol.name, convention=args.convention,
+                         diagnose=not args.no_diagnosis and args.diagnose > 0, diagnose_limit=args.diagnose)
     progress = None if args.quiet else (lambda text: print(f"shbench score: {text}", file=sys.stderr))
     executor = make_executor(args.executor, scheduler=args.scheduler, n_workers=args.workers)
     try:

@@ -27,8 +27,10 @@ values):
   protocol passes ``peak = 1``. Infinite where mse = 0.
 
 Over a set of predictions (:func:`summarize`): mean, median and a 95 %
-bootstrap interval of the mean (``scipy.stats.bootstrap``, percentile method,
-9999 resamples, fixed seed :data:`BOOTSTRAP_SEED`).
+percentile-bootstrap interval of the mean (9999 resamples with replacement
+drawn by ``numpy.random.default_rng(BOOTSTRAP_SEED)``, in chunks so that a
+set of thousands needs little memory; the interval of
+``scipy.stats.bootstrap(method="percentile")``, drawn independently).
 
 >>> import numpy as np
 >>> y = np.ones((4, 4, 3)); x = 2 * y
@@ -197,12 +199,15 @@ def summarize(values, *, seed: int = BOOTSTRAP_SEED, confidence: float = CONFIDE
     mean, median = float(v.mean()), float(np.median(v))
     if v.size < 2 or np.all(v == v[0]):
         return SetSummary(int(v.size), mean, median, None, None)
-    from scipy.stats import bootstrap
-
-    result = bootstrap((v,), np.mean, confidence_level=confidence, n_resamples=resamples, method="percentile",
-                       random_state=np.random.default_rng(seed), vectorized=True)
-    ci = result.confidence_interval
-    return SetSummary(int(v.size), mean, median, float(ci.low), float(ci.high))
+    rng = np.random.default_rng(seed)
+    means = np.empty(int(resamples))
+    chunk = max(1, (1 << 22) // v.size)  # resamples per pass: about 4M indices in memory at once
+    for start in range(0, means.size, chunk):
+        stop = min(means.size, start + chunk)
+        means[start:stop] = v[rng.integers(0, v.size, size=(stop - start, v.size))].mean(axis=1)
+    tail = 50.0 * (1.0 - confidence)
+    low, high = np.percentile(means, [tail, 100.0 - tail])
+    return SetSummary(int(v.size), mean, median, float(low), float(high))
 
 
 def format_metric(value: float, metric: str, *, floor: float = 0.0) -> str:

@@ -301,11 +301,13 @@ class SHTransfer:
 def sh_transfer(setup: SphereSetup, sphere, degree: int) -> SHTransfer:
     """The transfer of ``sphere`` up to ``degree`` (computed, or read from the disk cache)."""
     from ..render import glossy_reference as gr
-    from ..render import reference as reference_module
 
     spec = sphere.mitsuba_bsdf()
+    from ..render import transfer as transfer_module
+
+    code = (transfer_module,) if spec["type"] == "diffuse" else (gr,)
     inputs = {"what": "sh-transfer", "bsdf": _jsonable(spec), "degree": int(degree), "setup": setup.fingerprint,
-              **_versions(), "code": _source_hash(gr, reference_module)}
+              **_versions(), "code": _source_hash(*code)}
     cached = _cache().load_arrays(_key(inputs), ("matrix",))
     if cached is not None:
         arrays, header = cached
@@ -399,9 +401,9 @@ def cached_sphere_image(setup: SphereSetup, sphere, env) -> SphereImage:
     from ..render import reference as reference_module
 
     spec = sphere.mitsuba_bsdf()
+    code = (reference_module, gbuffer_module) if spec["type"] == "diffuse" else (gr, gbuffer_module)
     inputs = {"what": "sphere-image", "bsdf": _jsonable(spec), "environment": env.content_hash(),
-              "setup": setup.fingerprint, **_versions(),
-              "code": _source_hash(gr, reference_module, gbuffer_module)}
+              "setup": setup.fingerprint, **_versions(), "code": _source_hash(*code)}
     key = _key(inputs)
     cached = _cache().load_arrays(key, ("pixels",))
     if cached is not None and cached[0]["pixels"].shape == (setup.gbuffer.n_covered, 3):

@@ -85,6 +85,9 @@ def sections(result) -> list:
     if result.diagnoses:
         out.append(("h2", "Diagnosis (SH predictions)"))
         counts = Counter(d["hypothesis"] for d in result.diagnoses)
+        out.append(("p", f"{len(result.diagnoses)} of {result.sh_predictions} SH predictions diagnosed"
+                         + (" (an evenly spread sample)" if len(result.diagnoses) < result.sh_predictions else "")
+                         + " by harness.scoring.diagnosis.diagnose_prediction (the truth's exact projection and map)."))
         out.append(("p", "Hypotheses named (a warning, never a change to the score): "
                          + ", ".join(f"{k}: {v}" for k, v in counts.most_common()) + "."))
         warned = [d for d in result.diagnoses if d.get("warning")]

@@ -55,6 +55,7 @@ class TruthGroup:
     predictions: tuple  # of PredictionFile
     validate: bool = False
     scene: str = "score"
+    diagnose: frozenset = frozenset()  # names of the SH predictions to diagnose
 
     @property
     def envmap(self) -> str:
@@ -72,6 +73,7 @@ class ScoreConfig:
     protocol: str = "shbench"
     convention: str | None = None
     diagnose: bool = True
+    diagnose_limit: int = 50
     validate_spp: int = 256
     validate_passes: int = 4
     validate_subpixel: int = 4
@@ -108,7 +110,7 @@ def score_group(group: TruthGroup, units, config: ScoreConfig):
     degrees = [x.degree for _, x in loaded if not hasattr(x, "bitmap")]
     projection = project(scene_env, max([2] + degrees)).values if degrees else None
     transfers = {}
-    rows, bands, diagnoses = [], [], []
+    rows, bands, diagnoses, done = [], [], [], []
     for p, prediction in loaded:
         if hasattr(prediction, "bitmap"):
             env = protocol.prepare(prediction)
@@ -129,23 +131,27 @@ def score_group(group: TruthGroup, units, config: ScoreConfig):
                 accuracy[s.name] = transfers[key].accuracy
             extra, band_rows = _sh_extras(p, c, projection, setup, protocol, transfers)
             bands.extend(band_rows)
-            if config.diagnose:
-                diagnoses.append(_diagnose(p, c, projection, truth_env if protocol.envmap_size is None else scene_env,
-                                           convention))
-        for s in protocol.spheres:
-            y = truth_display[s.name]
-            x = protocol.display(pixels[s.name])
-            values = metrics_module.image_metrics_batch(y, x[None], peak=protocol.psnr_peak)
-            truth_acc = max(float(truth_images[s.name].accuracy), FLOAT32_RESOLUTION)
-            pred_acc = max(float(accuracy[s.name]) if math.isfinite(accuracy[s.name]) else 0.0, FLOAT32_RESOLUTION)
-            row = {"truth": group.truth.stem, "prediction": p.name, "kind": p.kind, "convention": convention,
-                   "degree": degree, "protocol": protocol.name, "sphere": s.name, "material": s.text(),
-                   **{m: float(values[m][0]) for m in METRICS}, "si_scale": float(values["scale"][0]),
-                   "truth_rms": float(np.sqrt(np.mean(y * y))),
-                   "truth_peak": float(y.max()) if protocol.psnr_peak is None else float(protocol.psnr_peak),
-                   "reference_accuracy": max(truth_acc, pred_acc), "truth_accuracy": truth_acc,
-                   "prediction_accuracy": pred_acc, **extra}
-            rows.append(row)
+            if p.name in group.diagnose:
+                diagnoses.append(_diagnose(p, c, projection, scene_env, convention))
+        done.append((p, pixels, accuracy, extra, degree, convention))
+    for s in protocol.spheres:  # every prediction of the sphere at once
+        if not done:
+            break
+        y = truth_display[s.name]
+        x = np.stack([protocol.display(item[1][s.name]) for item in done])
+        values = metrics_module.image_metrics_batch(y, x, peak=protocol.psnr_peak)
+        truth_acc = max(float(truth_images[s.name].accuracy), FLOAT32_RESOLUTION)
+        truth_rms = float(np.sqrt(np.mean(y * y)))
+        truth_peak = float(y.max()) if protocol.psnr_peak is None else float(protocol.psnr_peak)
+        for i, (p, pixels, accuracy, extra, degree, convention) in enumerate(done):
+            a = float(accuracy[s.name])
+            pred_acc = max(a if math.isfinite(a) else 0.0, FLOAT32_RESOLUTION)
+            rows.append({"truth": group.truth.stem, "prediction": p.name, "kind": p.kind, "convention": convention,
+                         "degree": degree, "protocol": protocol.name, "sphere": s.name, "material": s.text(),
+                         **{m: float(values[m][i]) for m in METRICS}, "si_scale": float(values["scale"][i]),
+                         "truth_rms": truth_rms, "truth_peak": truth_peak,
+                         "reference_accuracy": max(truth_acc, pred_acc), "truth_accuracy": truth_acc,
+                         "prediction_accuracy": pred_acc, **extra})
     info = {"truth": group.truth.stem, "path": group.truth.path, "seconds": truth_seconds,
             "spheres": {name: {"accuracy": img.accuracy, "method": img.method, "cache_hit": img.cache_hit,
                                "seconds": img.seconds} for name, img in truth_images.items()},
@@ -230,13 +236,18 @@ class ScoreResult:
     failures: list = field(default_factory=list)
     seconds: float = 0.0
     executor: dict = field(default_factory=dict)
+    sh_predictions: int = 0
 
     def summary(self) -> dict:
-        """{sphere: {metric: SetSummary}} over every prediction."""
+        """{sphere: {metric: SetSummary}} over every prediction (computed once)."""
+        key = len(self.rows)
+        if getattr(self, "_summary", (None, None))[0] == key:
+            return self._summary[1]
         out = {}
         for s in self.protocol.spheres:
             rows = [r for r in self.rows if r["sphere"] == s.name]
             out[s.name] = {m: metrics_module.summarize([r[m] for r in rows]) for m in METRICS}
+        self._summary = (key, out)
         return out
 
     def failed_thresholds(self, thresholds: dict) -> list[str]:
@@ -300,6 +311,11 @@ def score(truths, predictions_folder, *, protocol: str = "shbench", convention: 
         Where the per-truth groups run (:mod:`harness.sweep.executors`); default in process.
     validate : int
         How many truths (evenly spread) get the Mitsuba z-test of their references.
+    config : ScoreConfig, optional
+        ``diagnose_limit``: at most this many SH predictions, evenly spread over
+        the set, get the hypothesis-testing diagnosis (about a second or two
+        each with the engines' pipelines on the true map); the report says how
+        many of how many were diagnosed.
     """
     from ..sweep.executors import LocalExecutor
     from .predictions import find_predictions, find_truths
@@ -315,9 +331,13 @@ def score(truths, predictions_folder, *, protocol: str = "shbench", convention: 
         by_truth.setdefault(p.truth, []).append(p)
     used = [t for t in truth_list if t.stem in by_truth]
     check = set(validation_sample(len(used), int(validate)))
-    tasks = [(TruthGroup(t, tuple(by_truth[t.stem]), i in check), tuple(by_truth[t.stem]), config)
-             for i, t in enumerate(used)]
-    result = ScoreResult(proto, unmatched=unmatched)
+    sh_names = [p.name for p in matched if p.kind == "sh"]
+    limit = min(len(sh_names), config.diagnose_limit) if config.diagnose else 0
+    diagnosed = frozenset(sh_names[i] for i in validation_sample(len(sh_names), limit))
+    tasks = [(TruthGroup(t, tuple(by_truth[t.stem]), i in check,
+                         diagnose=frozenset(p.name for p in by_truth[t.stem] if p.name in diagnosed)),
+              tuple(by_truth[t.stem]), config) for i, t in enumerate(used)]
+    result = ScoreResult(proto, unmatched=unmatched, sh_predictions=len(sh_names))
     executor = executor or LocalExecutor()
     result.executor = executor.describe()
 
