@@ -168,3 +168,36 @@ def _table_data(rows=None):
     from harness.report.data import ReportData
 
     return ReportData.from_rows(_table() if rows is None else rows)
+
+
+def test_every_map_range_of_bounds_is_a_bound():
+    rows = _table()
+    rows += _curve("mirror", "b", "sh-exact-brdf", {d: 0.9 for d in DEGREES})
+    rows.append(_row("mirror", "b", "split-sum", None, 3e-5, resolved=False))
+    _, table = degrees_needed_table(rows)
+    every = next(line for line in table if line[0] == "mirror" and line[2] == "every map")
+    assert every[-1] == "< 0.0030 %"  # both bounds: below the larger one
+    rows[-1] = _row("mirror", "b", "split-sum", None, 3e-5)
+    _, table = degrees_needed_table(rows)
+    assert next(line for line in table if line[0] == "mirror" and line[2] == "every map")[-1] == "at most 0.0030 %"
+
+
+def test_image_grid_links_the_sweep_files_and_uses_a_kept_gt_exr(tmp_path):
+    import numpy as np
+
+    from harness.report.images import write_linear_exr
+    from harness.report.page import IMAGES_URL
+
+    images = tmp_path / "images"
+    images.mkdir()
+    from PIL import Image
+
+    for name in ("sphere__a__gt-ggx-0.3.png", "sphere__a__ggx-0.3-zonal__L2.png", "sphere__a__ggx-0.3-split-sum.png"):
+        Image.new("RGB", (16, 16)).save(images / name)
+    page = section(_table_data(), {"groups": {}}, images)
+    assert f'src="{IMAGES_URL}/sphere__a__ggx-0.3-zonal__L2.png"' in page and 'loading="lazy"' in page
+    assert "zonal L2: 15.0 %" in page  # the tile's caption: ZONAL_A at degree 2
+    assert "canvas" not in page and "exposure-slider" not in page  # no linear GT: no HDR tile
+    write_linear_exr(images / "sphere__a__gt-ggx-0.3.exr", np.full((16, 16, 3), 0.5, np.float32), half=False)
+    page = section(_table_data(), {"groups": {}}, images)
+    assert page.count("<canvas class=\"hdr\"") == 1 and "exposure-slider" in page and "SHBENCH_HDR" in page

@@ -202,12 +202,19 @@ def degree_needed(errors: dict, threshold: float) -> DegreeNeeded | None:
 
 
 def _span_text(cells) -> str | None:
-    """A range over envmaps as the findings state it (``lo–hi %``; ``at most hi %`` with any bound)."""
-    from .findings import _cell, _span
-
-    cells = [_cell(c.value, c.upper, c.resolved) for c in cells if c is not None]
-    cells = [c for c in cells if c is not None]
-    return _span(cells)[0] if cells else None
+    """A range over envmaps for a table cell: ``lo–hi %`` when all are resolved, ``< hi %`` when all are
+    bounds (each error is below its own, so below the largest), ``at most hi %`` when some are."""
+    cells = [c for c in cells if c is not None and _shown(c) is not None]
+    if not cells:
+        return None
+    lo, hi = min(_shown(c) for c in cells), max(_shown(c) for c in cells)
+    bounds = sum(not c.resolved for c in cells)
+    if bounds == len(cells):
+        return "< " + format_error(hi)
+    if bounds:
+        return "at most " + format_error(hi)
+    low, high = format_error(lo), format_error(hi)
+    return high if low == high else f"{low.removesuffix(' %')}–{high}"
 
 
 def degrees_needed_table(rows, thresholds=THRESHOLDS) -> tuple[list[str], list[list]]:
@@ -583,9 +590,15 @@ def _error_caption(row) -> str:
     return "" if cell is None else str(cell)
 
 
-def image_grid(images: Path, rows, scene_envmap_groups, envmap: str, gt_names: dict) -> str | None:
+def image_grid(images: Path, rows, scene_envmap_groups, envmap: str, gt_names: dict,
+               hdr: dict | None = None) -> str | None:
     """Rows = materials under ``envmap``; columns GT | reference | zonal L2/L8/L16 | split-sum | sh-exact-brdf
-    L8, then the error maps of the shaded columns; each tile captioned with its error against the reference."""
+    L8, then the error maps of the shaded columns; each tile captioned with its error against the reference.
+
+    ``hdr``: {EXR name: RGBE WebP} filled with the GTs whose linear EXR the sweep kept (beside the PNG);
+    those are shown as HDR tiles that follow the page's exposure slider
+    (:func:`harness.report.seed_section.hdr_tile`), the others as their PNG.
+    """
     from ..io_utils import image_stem
     from .page import LEGEND  # noqa: F401  (the section states the legend once)
 
@@ -604,7 +617,8 @@ def image_grid(images: Path, rows, scene_envmap_groups, envmap: str, gt_names: d
         stem = f"{image_stem(scene, env)}__{material.replace(':', '-')}"
         gt = (gt_names.get(f"{scene}/{env}") or {}).get(material) or f"{image_stem(scene, env)}__gt-" \
             f"{material.replace(':', '-')}.png"
-        cells = [_tile_cell(images, gt, "GT"), _tile_cell(images, f"{stem}-reference.png", "reference")]
+        gt_cell = _hdr_cell(images, gt, hdr) if hdr is not None else None
+        cells = [gt_cell or _tile_cell(images, gt, "GT"), _tile_cell(images, f"{stem}-reference.png", "reference")]
         errors = []
         for method, degree, label in shaded:
             row = curves.get((material, scene, env, method), {}).get(degree)
@@ -619,6 +633,22 @@ def image_grid(images: Path, rows, scene_envmap_groups, envmap: str, gt_names: d
     if not any_tile:
         return None
     return f"<table class='tiles glossytiles'>{head}{''.join(body)}</table>"
+
+
+def _hdr_cell(images: Path, png_name: str, hdr: dict) -> str | None:
+    """An HDR tile of the GT's linear EXR (the PNG's name with ``.exr``), or None when the sweep kept none."""
+    from .seed_section import _read_exr, hdr_tile, rgbe_webp
+
+    exr = png_name[: -len(".png")] + ".exr" if png_name.endswith(".png") else None
+    if exr is None or not (images / exr).is_file():
+        return None
+    image = np.asarray(_read_exr(images / exr), np.float64)
+    lum = image @ np.array([0.2126, 0.7152, 0.0722])
+    covered = lum[image.max(axis=-1) > 0]
+    exposure = 1.0 / float(covered.mean()) if covered.size and covered.mean() > 0 else 1.0
+    hdr[exr] = rgbe_webp(image)
+    tile_id = "g-" + "".join(ch if ch.isalnum() else "_" for ch in exr)
+    return f"<td>{hdr_tile(tile_id, exr, exr, 'GT (HDR)', 'GT (HDR)', exposure)}</td>"
 
 
 # ------------------------------------------------------------------ the section
@@ -679,9 +709,9 @@ def section(data, doc: dict, images: Path, figures=None) -> str:
                       "dotted: split-sum vs reference (median, band: min–max).")]
     gt_names = (doc.get("figures") or {}).get("material_gt_images") or {}
     envmaps = list(dict.fromkeys(e for _, _, e in _groups(rows)))
-    grids = []
+    grids, hdr = [], {}
     for k, envmap in enumerate(envmaps):
-        grid = image_grid(images, rows, _groups(rows), envmap, gt_names)
+        grid = image_grid(images, rows, _groups(rows), envmap, gt_names, hdr)
         if grid:
             grids.append(f"<details{' open' if k == 0 else ''}><summary>{html.escape(envmap)}</summary>{grid}"
                          "</details>")
@@ -690,8 +720,14 @@ def section(data, doc: dict, images: Path, figures=None) -> str:
                   "<p>Rows: materials; columns: the Mitsuba ground truth, the reference that judged the points, "
                   f"zonal at degree {', '.join(str(d) for d in IMAGE_DEGREES if d in swept)}, split-sum and "
                   f"{EXACT}, then their error maps against the reference ({LEGEND}). The sweep writes the glossy "
-                  "images as tone-mapped PNG (no linear copy), so these tiles keep the sweep's exposure; they are "
-                  "its files in <code>images/</code>, loaded when shown.</p>", *grids]
+                  "point images as tone-mapped PNG (no linear copy), so those tiles keep the sweep's exposure; they "
+                  "are its files in <code>images/</code>, loaded when shown."
+                  + (" The GT tiles are HDR: the slider re-exposes them." if hdr else "") + "</p>"]
+        if hdr:
+            from .seed_section import EXPOSURE_SLIDER, hdr_store
+
+            parts += [EXPOSURE_SLIDER, hdr_store(hdr)]
+        parts += grids
     header, table = reference_z_table(groups)
     if table:
         flagged = sum(1 for line in table if line[-1] == "YES")

@@ -209,11 +209,12 @@ def _image_mime(data: bytes) -> str:
 
 
 def hdr_store(images: dict) -> str:
-    """The page's one copy of each HDR tile: ``<script>`` setting ``window.SHBENCH_HDR`` {key: data URI}."""
+    """The page's one copy of each HDR tile: ``<script>`` adding {key: data URI} to ``window.SHBENCH_HDR``
+    (merged: several sections may each store their tiles)."""
     import json
 
-    return "<script>window.SHBENCH_HDR = " + json.dumps({k: _uri(v, _image_mime(v)) for k, v in images.items()}) + \
-        ";</script>"
+    return ("<script>window.SHBENCH_HDR = Object.assign(window.SHBENCH_HDR || {}, "
+            + json.dumps({k: _uri(v, _image_mime(v)) for k, v in images.items()}) + ");</script>")
 
 
 EXPOSURE_SLIDER = ('<div class="exposure">Exposure of the HDR tiles: <input type="range" class="exposure-slider" '
