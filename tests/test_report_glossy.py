@@ -74,12 +74,25 @@ def test_degree_needed(curve, threshold, text):
 
 
 def test_degree_needed_counts_an_unresolved_point_at_its_bound():
-    # degree 4 unresolved with bound 0.06: not shown to be within 5 %, so 5 % is reached at 8 only
+    # degree 4 unresolved with bound 0.06: it may be within 5 % or not, so the degree needed is at most 8
     cells = {2: ErrorCell(0.2), 4: ErrorCell(0.0, 0.06, False), 8: ErrorCell(0.01)}
-    assert degree_needed(cells, 0.05) == DegreeNeeded(8, 4, 8)
-    # ... and a bound under the threshold is within
+    assert degree_needed(cells, 0.05) == DegreeNeeded(8, 4, 8, undecided=4)
+    assert str(degree_needed(cells, 0.05)) == "≤ 8"
+    # ... a bound under the threshold is within
     assert degree_needed(cells, 0.07) == DegreeNeeded(4, 2, 8)
+    # ... and an unresolved top degree above it decides nothing: not "> 8"
+    top = {2: ErrorCell(0.2), 8: ErrorCell(0.0, 0.018, False)}
+    assert str(degree_needed(top, 0.01)) == "unresolved at 8"
     assert degree_needed({}, 0.05) is None
+
+
+def test_every_map_takes_the_largest_degree_and_a_shown_miss_first():
+    from harness.report.glossy import _worst
+
+    exact, at_most = DegreeNeeded(8, 7, 16), DegreeNeeded(8, 7, 16, undecided=7)
+    assert _worst([at_most, exact]) is exact and _worst([DegreeNeeded(4, 3, 16), at_most]) is at_most
+    miss, open_ = DegreeNeeded(None, None, 16), DegreeNeeded(None, None, 16, undecided=16)
+    assert _worst([exact, open_, miss]) is miss and _worst([exact, open_]) is open_
 
 
 def test_best_zonal_method_is_the_smallest_median_at_the_top_degree():

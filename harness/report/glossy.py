@@ -143,14 +143,19 @@ class DegreeNeeded:
 
     ``degree``: that degree, None when no swept degree qualifies; ``below``: the swept degree just under it
     (None when it is the smallest swept), so a gap in the swept degrees shows as a range; ``largest``:
-    the largest swept degree (the text of "not reached").
+    the largest swept degree (the text of "not reached"); ``undecided``: the degree whose unresolved point,
+    its upper bound above the threshold, stopped the search (None when a resolved point did): the error
+    there may be within, so the degree needed is at most ``degree`` rather than ``degree`` itself.
     """
 
     degree: int | None
     below: int | None
     largest: int
+    undecided: int | None = None
 
     def __str__(self) -> str:
+        if self.undecided is not None:
+            return f"unresolved at {self.undecided}" if self.degree is None else f"≤ {self.degree}"
         if self.degree is None:
             return f"> {self.largest}"
         if self.degree == 0 or self.below == self.degree - 1:
@@ -167,8 +172,9 @@ def degree_needed(errors: dict, threshold: float) -> DegreeNeeded | None:
     ----------
     errors : dict
         {degree: :class:`~harness.report.summary.ErrorCell` or None}, the swept degrees of one curve.
-        An unresolved cell counts at its one-sided 95 % upper bound (a bound above the threshold does
-        not show that the error is within it); a missing one counts as not within.
+        An unresolved cell counts as within when its one-sided 95 % upper bound is; when its bound is
+        above the threshold, the point decides nothing and the result says so (``undecided``); a
+        missing one counts as not within.
     threshold : float
         Relative error (0.01 = 1 %).
 
@@ -184,21 +190,26 @@ def degree_needed(errors: dict, threshold: float) -> DegreeNeeded | None:
     '1–2'
     >>> str(degree_needed({0: ErrorCell(0.5), 1: ErrorCell(0.2)}, 0.05))
     '> 1'
+    >>> str(degree_needed({0: ErrorCell(0.5), 1: ErrorCell(0.0, 0.08, False), 2: ErrorCell(0.01)}, 0.05))
+    '≤ 2'
     """
     degrees = sorted(errors)
     if not degrees:
         return None
-    found = None
+    found, undecided = None, None
     for d in reversed(degrees):  # walk down while every degree from here on is within
-        shown = _shown(errors[d])
+        cell = errors[d]
+        shown = _shown(cell)
         if shown is None or shown > threshold:
+            if cell is not None and not cell.resolved and shown is not None:
+                undecided = d
             break
         found = d
     below = None
     if found is not None:
         i = degrees.index(found)
         below = degrees[i - 1] if i > 0 else None
-    return DegreeNeeded(found, below, degrees[-1])
+    return DegreeNeeded(found, below, degrees[-1], undecided)
 
 
 def _span_text(cells) -> str | None:
@@ -263,14 +274,19 @@ def _threshold_text(threshold: float) -> str:
 
 
 def _worst(cells) -> DegreeNeeded | None:
-    """The degree at which every curve is within: the largest, or not reached if one is not."""
+    """The degree at which every curve is within: the largest of theirs.
+
+    A curve that is not within at the largest degree makes it ``> L`` (one shown not within there decides
+    before one left unresolved there); among equal degrees an exact one decides before an ``≤`` one (the
+    largest is then that degree exactly).
+    """
     cells = [c for c in cells if c is not None]
     if not cells:
         return None
     missing = [c for c in cells if c.degree is None]
     if missing:
-        return missing[0]
-    return max(cells, key=lambda c: c.degree)
+        return min(missing, key=lambda c: c.undecided is not None)
+    return max(cells, key=lambda c: (c.degree, c.undecided is None))
 
 
 # ------------------------------------------------------------------ decomposition
@@ -385,7 +401,7 @@ def glossy_finding(rows, *, alpha: float = FOCUS_ALPHA, degree: int = FOCUS_DEGR
                     for c in exact.values()])
     numbers["exact_5pct_every_map"] = None if every is None else every.degree
     if every is not None:
-        text += ("; no swept degree (up to " + str(every.largest) + f") puts {EXACT} within 5 % on every map"
+        text += (f"; no swept degree (up to {every.largest}) is shown to put {EXACT} within 5 % on every map"
                  if every.degree is None else f"; {EXACT} is within 5 % on every map from degree {every}")
     return Finding("glossy", text + ".", numbers)
 
@@ -730,11 +746,16 @@ def section(data, doc: dict, images: Path, figures=None) -> str:
         parts += grids
     header, table = reference_z_table(groups)
     if table:
+        from ..metrics import VALIDATION_ALPHA, sidak_z
+
         flagged = sum(1 for line in table if line[-1] == "YES")
+        n_exact = sum(1 for g in groups.values() if (g.get("reference") or {}).get("used"))
         parts += ["<h3>The glossy references against Mitsuba</h3>",
                   f"<p>Per material group: the debiased z of the reference against the Mitsuba GT of the same "
                   f"material (Mitsuba stays the arbiter); |z| &gt; {Z_FLAG:g} is flagged: "
-                  f"{flagged} of {len(table)} groups.</p>", _table(header, table, left=2)]
+                  f"{flagged} of {len(table)} groups (the family-wise limit over the sweep's {n_exact} exact "
+                  f"references, as the references table above applies it, is |z| ≤ "
+                  f"{sidak_z(VALIDATION_ALPHA, n_exact):.2f}).</p>", _table(header, table, left=2)]
     return "\n".join(p for p in parts if p)
 
 
