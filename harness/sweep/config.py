@@ -53,6 +53,7 @@ Example (``configs/default-sweep.toml``)::
     envmaps = []                   # default: every envmap
     methods = ["zonal", "zonal-frostbite", "zonal-filament", "split-sum", "sh-exact-brdf"]
     degrees = [0, 2, 4, 8, 16]     # default: all degrees (must be among them)
+    resolution = 64                # image side of the material groups (default: ground_truth.resolution)
 
     [report]
     image_degrees = [0, 1, 2, 4, 8]
@@ -80,8 +81,13 @@ at ``materials.degrees``, shaded by each of ``materials.methods``
 coefficients at the reflection vector or a dominant direction, times the DFG
 albedo), ``split-sum`` (the engines' prefiltered map: one point per group, no
 degree) and ``sh-exact-brdf`` (the SH lighting integrated against the exact
-BRDF: the truncation error alone). The single-lobe methods apply to ``ggx`` and
-``mirror``; ``plastic`` (a coat over a diffuse base) gets ``sh-exact-brdf``.
+BRDF: the truncation error alone). The single-lobe methods apply to ``ggx``;
+``plastic`` (a coat over a diffuse base) and ``mirror`` (where zonal is the SH
+reconstruction at the reflection vector, sh-exact-brdf's own, and split-sum the
+reference's own lookup) get ``sh-exact-brdf``. A mirror's reflected image varies
+within a pixel as fast as the map: its groups trace at least
+:data:`MIRROR_SUBPIXEL` x :data:`MIRROR_SUBPIXEL` sub-samples a pixel, so the
+sub-sample mean is the box-filtered pixel Mitsuba renders.
 Convex scenes are judged against the deterministic glossy reference
 (:mod:`harness.render.glossy_reference`), z-tested against Mitsuba; others
 against the progressive Mitsuba GT of that material.
@@ -111,7 +117,8 @@ IMAGES = ("shown", "all")
 MAX_SEED_COUNT = 100_000  # `seeds = N`: a count above this is a typo, not a sweep
 TRANSPORTS = ("unshadowed", "shadowed", "interreflected")
 GLOSSY_METHODS = ("zonal", "zonal-frostbite", "zonal-filament", "split-sum", "sh-exact-brdf")
-MATERIAL_GENERIC_METHODS = ("sh-exact-brdf",)  # methods that shade any material, not only one GGX lobe
+MATERIAL_GENERIC_METHODS = ("sh-exact-brdf",)
+MIRROR_SUBPIXEL = 4  # methods that shade any material, not only one GGX lobe
 PRT_TRANSPORTS = TRANSPORTS[1:]
 
 
@@ -195,6 +202,7 @@ class SweepConfig:
     material_envmaps : envmaps of the material groups (empty: all ``envmaps``).
     glossy_methods : the shading methods of the material points (see above).
     material_degrees : degrees of the material points (empty: all ``degrees``).
+    material_resolution : image side of the material groups (0: ``ground_truth.resolution``).
     sanitize : set NaN/Inf/large negative envmap texels to 0 instead of refusing the map
         (small negative ones, lossy EXR compression noise, are always zeroed).
     """
@@ -238,6 +246,7 @@ class SweepConfig:
     material_envmaps: tuple[str, ...] = ()
     glossy_methods: tuple[str, ...] = GLOSSY_METHODS
     material_degrees: tuple[int, ...] = ()
+    material_resolution: int = 0
 
     def __post_init__(self):
         validate(self)
@@ -288,13 +297,26 @@ class SweepConfig:
         kind = parse_material(material).kind
         if kind == "ggx":
             return self.glossy_methods
-        if kind == "mirror":  # alpha = 0: every dominant direction is the reflection vector, zonal's own
-            return tuple(m for m in self.glossy_methods if m not in ("zonal-frostbite", "zonal-filament"))
+        if kind == "mirror":  # alpha = 0: zonal is the SH reconstruction at r (sh-exact-brdf's own), split-sum the
+            return tuple(m for m in self.glossy_methods if m in MATERIAL_GENERIC_METHODS)  # reference's lookup
         return tuple(m for m in self.glossy_methods if m in MATERIAL_GENERIC_METHODS)
 
     @property
     def glossy_degrees(self) -> tuple[int, ...]:
         return self.material_degrees or self.degrees
+
+    def subpixel_of(self, material: str) -> int:
+        """G-buffer sub-samples per pixel side of a group of ``material``."""
+        from ..materials import parse_material
+
+        mirror = material != "diffuse" and parse_material(material).kind == "mirror"
+        return max(self.ground_truth.subpixel, MIRROR_SUBPIXEL) if mirror else self.ground_truth.subpixel
+
+    def resolution_of(self, material: str) -> int:
+        """Image side of a group of ``material`` (``diffuse``: ``ground_truth.resolution``)."""
+        if material == "diffuse" or not self.material_resolution:
+            return self.ground_truth.resolution
+        return self.material_resolution
 
     def envmaps_of(self, scene: str) -> tuple[str, ...]:
         """The envmaps ``scene`` is swept with."""
@@ -328,7 +350,7 @@ class SweepConfig:
     def to_dict(self) -> dict:
         doc = json.loads(json.dumps(asdict(self)))
         for key in ("representations", "representation_scenes", "prt_degrees", "material_names", "material_scenes",
-                    "material_scene_names", "material_envmaps", "material_degrees"):
+                    "material_scene_names", "material_envmaps", "material_degrees", "material_resolution"):
             if not doc[key]:  # configs without the axis keep the hash they had before it existed
                 del doc[key]
         if not (self.material_names or self.material_scene_names) or doc["glossy_methods"] == list(GLOSSY_METHODS):
@@ -534,6 +556,9 @@ def _validate_materials(c: SweepConfig) -> None:
         raise UserError("materials.methods is empty: list at least one method, e.g. [\"sh-exact-brdf\"]")
     if c.material_degrees:
         object.__setattr__(c, "material_degrees", _degree_subset(c.material_degrees, "materials.degrees", c.degrees))
+    r = c.material_resolution
+    if isinstance(r, bool) or not isinstance(r, int) or not 0 <= r <= 4096:
+        raise UserError(f"materials.resolution must be an integer in [1, 4096] (0: ground_truth.resolution), got {r!r}")
 
 
 _TOP_KEYS = {"representations", "representation_scenes", "name", "envmaps", "scenes", "degrees", "seeds", "quadrature", "mc", "ground_truth", "prt", "report",
@@ -545,7 +570,7 @@ _TABLE_KEYS = {
     "ground_truth": {f.name for f in fields(GroundTruthConfig)},
     "report": {"image_degrees", "perceptual", "images"},
     "rotations": {"angles", "axis", "scenes", "envmaps", "degrees"},
-    "materials": {"names", "scenes", "scene_names", "envmaps", "methods", "degrees"},
+    "materials": {"names", "scenes", "scene_names", "envmaps", "methods", "degrees", "resolution"},
 }
 
 
@@ -612,7 +637,8 @@ def from_dict(doc: dict, source: str = "config") -> SweepConfig:
                         f"{{ pokeball = [\"plastic:0.2\"] }}, got {materials['scene_names']!r}")
     for key, field_name in (("names", "material_names"), ("scenes", "material_scenes"),
                             ("scene_names", "material_scene_names"), ("envmaps", "material_envmaps"),
-                            ("methods", "glossy_methods"), ("degrees", "material_degrees")):
+                            ("methods", "glossy_methods"), ("degrees", "material_degrees"),
+                            ("resolution", "material_resolution")):
         if key in materials:
             value = materials[key]
             kwargs[field_name] = tuple(value.items()) if isinstance(value, dict) else value

@@ -135,7 +135,7 @@ def prepare_group(group: Group, config: SweepConfig) -> GroupContext:
     seconds = {}
     t = time.perf_counter()
     g = config.ground_truth
-    spec = load_scene(group.scene).with_resolution(g.resolution)
+    spec = load_scene(group.scene).with_resolution(config.resolution_of(group.material))
     glossy = group.material != "diffuse"
     if glossy:  # a group of the material axis: the scene with its material, judged unshadowed only
         spec = spec.with_material(group.material)
@@ -150,9 +150,9 @@ def prepare_group(group: Group, config: SweepConfig) -> GroupContext:
            for d in depths}
     seconds["ground_truth"] = time.perf_counter() - t
     t = time.perf_counter()
-    gbuffer = build_gbuffer(assets, subpixel=g.subpixel)
+    gbuffer = build_gbuffer(assets, subpixel=config.subpixel_of(group.material))
     seconds["gbuffer"] = time.perf_counter() - t
-    judges = {d: mitsuba_judge(gt, gbuffer, group, g.resolution) for d, gt in gts.items()}
+    judges = {d: mitsuba_judge(gt, gbuffer, group, spec.camera.width) for d, gt in gts.items()}
     main = judges[g.max_depth]
     reference, reference_info = None, {"used": False}
     convex = _convex_reason(assets)
@@ -247,6 +247,34 @@ def cached_reference_image(gbuffer, env, assets):
                            image=image.reshape(gbuffer.height, gbuffer.width, 3))
 
 
+def glossy_reference(gbuffer, env, material, assets):
+    """The convex glossy reference of a group (:func:`harness.render.glossy_reference.cached_glossy_reference_image`).
+
+    A plastic's diffuse base is linear in its reflectance (``nonlinear``
+    false), and the scene's albedo may be a texture: the reference is made
+    with a black and a white base and mixed per sub-sample by the G-buffer's
+    albedo, ``I = I_0 + a (I_1 - I_0)``, so a spatially varying albedo (the
+    Poke ball's) is the one Mitsuba renders.
+    """
+    from dataclasses import replace
+
+    from ..render.glossy_reference import cached_glossy_reference_image
+
+    if material.kind != "plastic":
+        return cached_glossy_reference_image(gbuffer, env, material, assets)
+    black = cached_glossy_reference_image(gbuffer, env, material.mitsuba_bsdf((0.0, 0.0, 0.0)), assets)
+    white = cached_glossy_reference_image(gbuffer, env, material.mitsuba_bsdf((1.0, 1.0, 1.0)), assets)
+    samples = black.samples + gbuffer.albedo.astype(np.float64) * (white.samples - black.samples)
+    pixels = samples.mean(axis=1)
+    image = np.zeros((gbuffer.height * gbuffer.width, 3), np.float64)
+    image[gbuffer.pixel_index] = pixels
+    return replace(white, pixels=pixels, image=image.reshape(gbuffer.height, gbuffer.width, 3), samples=samples,
+                   accuracy_rel_rmse=max(black.accuracy_rel_rmse, white.accuracy_rel_rmse),
+                   seconds=black.seconds + white.seconds, method=f"{white.method}, base mixed by the albedo",
+                   continuous=np.asarray(black.continuous) & np.asarray(white.continuous),
+                   cache_hit=black.cache_hit and white.cache_hit)
+
+
 def exact_judge(gbuffer, env, mitsuba: Judge, why: str, assets) -> tuple[Judge, dict]:
     """The exact-reference judge of a convex group, and its record with the z-test against Mitsuba.
 
@@ -261,9 +289,7 @@ def exact_judge(gbuffer, env, mitsuba: Judge, why: str, assets) -> tuple[Judge, 
 
     material = assets.spec.material
     if material.is_glossy:
-        from ..render.glossy_reference import cached_glossy_reference_image
-
-        ref = cached_glossy_reference_image(gbuffer, env, material, assets)
+        ref = glossy_reference(gbuffer, env, material, assets)
     else:
         ref = cached_reference_image(gbuffer, env, assets)
     y = ref.pixels[mitsuba.judged]

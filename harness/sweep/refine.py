@@ -69,7 +69,7 @@ def refine_ground_truths(ctx: GroupContext, config: SweepConfig) -> None:
                                      max_spp=g.max_spp)
             if int(gt.settings.spp) <= spp:  # no further batch of the schedule fits in max_spp
                 break
-            judge = mitsuba_judge(gt, ctx.gbuffer, ctx.group, g.resolution)
+            judge = mitsuba_judge(gt, ctx.gbuffer, ctx.group, ctx.spec.camera.width)
             ctx.set_judge(depth, judge, config)
         record = {"spp": spp, "floor": floor, "target": target, "smallest_quadrature_error": smallest,
                   "max_spp": g.max_spp, "budget_exhausted": not reached, "steps": steps}
