@@ -499,8 +499,12 @@ def _finish(fig, **margins) -> bytes:
 
     from .plots import _plain_log_labels, figure_png
 
+    from matplotlib.ticker import MaxNLocator
+
     _plain_log_labels(fig)
     for ax in fig.axes:
+        if ax.get_xscale() == "linear":  # SH degrees are integers
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         lo, hi = ax.get_ylim()
         if ax.get_yscale() == "log" and lo > 0 and math.log10(hi / lo) < 2:
             ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
@@ -623,10 +627,10 @@ def image_grid(images: Path, rows, scene_envmap_groups, envmap: str, gt_names: d
     exact_degree = 8 if 8 in degrees else (degrees[-1] if degrees else None)
     shaded = ([("zonal", d, f"zonal L{d}") for d in degrees] + [(SPLIT_SUM, None, "split-sum")]
               + ([(EXACT, exact_degree, f"{EXACT} L{exact_degree}")] if exact_degree is not None else []))
-    head = "<tr><th></th><th>GT (Mitsuba)</th><th>reference</th>" + "".join(
-        f"<th>{html.escape(label)}</th>" for _, _, label in shaded) + "<th></th>" + "".join(
-        f"<th>{html.escape(label)} error</th>" for _, _, label in shaded) + "</tr>"
-    body, any_tile = [], False
+    head = ("<tr><th></th><th>GT (Mitsuba)</th><th>reference</th>"
+            + "".join(f"<th>{html.escape(label)}</th>" for _, _, label in shaded) + "</tr>")
+    error_head = "<tr><th></th>" + "".join(f"<th>{html.escape(label)} error</th>" for _, _, label in shaded) + "</tr>"
+    body, error_body, any_tile = [], [], False
     for material, scene, env in scene_envmap_groups:
         if env != envmap:
             continue
@@ -644,11 +648,15 @@ def image_grid(images: Path, rows, scene_envmap_groups, envmap: str, gt_names: d
             errors.append(_tile_cell(images, f"{name}__error.png", caption))
         if any("<img" in c for c in cells + errors):
             any_tile = True
-        body.append(f"<tr><th class='l'>{html.escape(_label(material))}<br><small>{html.escape(material)}, "
-                    f"{html.escape(scene)}</small></th>" + "".join(cells) + "<td></td>" + "".join(errors) + "</tr>")
+        label = (f"<th class='l'>{html.escape(_label(material))}<br><small>{html.escape(material)}, "
+                 f"{html.escape(scene)}</small></th>")
+        body.append(f"<tr>{label}{''.join(cells)}</tr>")
+        error_body.append(f"<tr>{label}{''.join(errors)}</tr>")
     if not any_tile:
         return None
-    return f"<table class='tiles glossytiles'>{head}{''.join(body)}</table>"
+    # two tables (images, error maps) that sit side by side where the page is wide enough
+    return (f"<div class='grid'><table class='tiles glossytiles'>{head}{''.join(body)}</table>"
+            f"<table class='tiles glossytiles'>{error_head}{''.join(error_body)}</table></div>")
 
 
 def _hdr_cell(images: Path, png_name: str, hdr: dict) -> str | None:
@@ -668,7 +676,8 @@ def _hdr_cell(images: Path, png_name: str, hdr: dict) -> str | None:
 
 
 # ------------------------------------------------------------------ the section
-STYLE = ".glossytiles .tilelabel{font-size:.72em;max-width:128px;margin:auto}"
+STYLE = (".glossytiles .tilelabel{font-size:.72em;max-width:128px;margin:auto}"
+         ".glossy td{white-space:nowrap}")
 
 
 def section(data, doc: dict, images: Path, figures=None) -> str:
@@ -709,16 +718,19 @@ def section(data, doc: dict, images: Path, figures=None) -> str:
               f"<p>Per material and envmap: the smallest swept degree from which the error stays within the "
               f"threshold at every larger swept degree (swept: {_degree_list(swept)}); "
               f"<code>&gt; {top}</code>: not within at degree {top}, the largest swept; a range such as "
-              "<code>5–8</code> where the degrees between were not swept. Unresolved points count at their upper "
-              "bound. The split-sum error has no degree. <i>every map</i>: the degree at which all of the "
-              "material's envmaps are within.</p>", _table(header, table, left=3)]
+              "<code>5–8</code> where the degrees between were not swept. An unresolved point counts as within "
+              "when its 95 % upper bound is; one whose bound is above the threshold decides nothing: "
+              "<code>≤ d</code> (within from d on, the degree below unresolved) and <code>unresolved at "
+              f"{top}</code> (no bound below the threshold). The split-sum error has no degree. <i>every map</i>: "
+              "the degree at which all of the material's envmaps are within.</p>",
+              f"<div class='glossy'>{_table(header, table, left=3)}</div>"]
     header, table = decomposition_table(rows)
     parts += ["<h3>Decomposition of the glossy error</h3>",
               "<p>(a) the n = v = r error: split-sum (exact prefiltering of the full-resolution map, the DFG table) "
               f"against the reference; (b) the truncation error: {EXACT} against the reference; (c) what the zonal "
               f"approximation adds: the best zonal method against {EXACT} of the same degree (two deterministic "
               "images: no noise, no bound); last, the best zonal method against the reference. All relative to the "
-              "reference's RMS.</p>", _table(header, table, left=3),
+              "reference's RMS.</p>", f"<div class='glossy'>{_table(header, table, left=3)}</div>",
               _figure(drawn(figures, ("glossy", "decomposition"), decomposition_figure, rows),
                       "Per material: truncation (sh-exact-brdf vs reference), the best zonal method vs reference, "
                       "and the zonal excess (zonal vs sh-exact-brdf), median over envmaps with the min–max band; "
