@@ -42,12 +42,13 @@ def _png(fig) -> bytes:
 
 
 def figure_png(fig, dpi: int = 90) -> bytes:
-    """A figure as a PNG with an adaptive 256-colour palette (line art has few colours: measured 2-3x smaller),
-    quantised from the Agg canvas itself (no intermediate RGB PNG to encode and decode again); closes it.
+    """A figure as a PNG with an adaptive 256-colour palette (line art has few colours: a palette PNG is a
+    fraction of an RGB one), quantised from the Agg canvas itself (no intermediate RGB PNG to encode and
+    decode again); closes it.
 
-    Fast octree quantisation and zlib level 6: measured on a 1116 x 1125 error-vs-N figure, 76 ms against
-    470 ms for median cut with PNG ``optimize`` (a third of the figure's whole cost), 82 KB against 83 KB;
-    the mean colour error 1.2 of 255 (0.25 with median cut), invisible on line art.
+    Fast octree quantisation and zlib level 6 rather than median cut with PNG ``optimize``: about as small,
+    several times faster, and a mean colour error of about 1 of 255, invisible on line art
+    (docs/performance.md has the measurement).
     """
     from PIL import Image
 

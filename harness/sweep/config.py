@@ -70,7 +70,7 @@ the PRT envmaps and sources only (every transport, unshadowed included, so the
 comparison is complete). The transfer vectors depend on the scene alone: one
 estimate (cached on disk) serves every envmap. PRT points, and the points of
 a PRT-only scene, get SSIM/FLIP only with ``report.perceptual = "all"`` (FLIP
-costs 0.2-2 s a point on 64^2 HDR images).
+is the costliest metric of a point; docs/performance.md has its cost).
 
 Material axis. The points above are Lambertian (``material = "diffuse"``).
 ``[materials]`` adds (scene, envmap, material) groups: each glossy material of
@@ -170,15 +170,14 @@ class SweepConfig:
         Which points at ``image_degrees`` get their EXR, PNG and error PNG in
         ``images/``: "shown", those the report shows (unwindowed quadrature, the
         first MC sampler's first seed, the PRT comparison); "all", also every
-        quadrature window and the first seed of every MC sampler. An image set
-        costs ~15 ms of encoding and fsync at 128^2: "all" adds ~2100 files to
-        the default sweep.
+        quadrature window and the first seed of every MC sampler ("all" adds
+        about 2100 files to the default sweep). EXRs are kept for the ground
+        truths and the quadrature points only (:func:`harness.sweep.images.linear_copy`).
     perceptual : {"none", "quadrature", "first-seed", "all"}
         Which points get SSIM and FLIP: none; unwindowed quadrature points;
-        those and MC points of the first seed; every point. Together they cost
-        ~55 ms a point at 64^2 on a quiet 2-core machine (FLIP 18 ms, SSIM
-        37 ms) and several times that under load. PRT comparison points get
-        them only with "all".
+        those and MC points of the first seed; every point. They cost more
+        than the rest of a point together (docs/performance.md). PRT comparison
+        points get them only with "all".
     mc_windows : windows applied to MC coefficients (``windows`` is for quadrature).
     mc_degrees : degrees at which MC points are evaluated (``mc.degrees``; default: all
         ``degrees``; must be among them). Fewer MC degrees keep a 0-16 quadrature curve affordable.

@@ -154,7 +154,7 @@ def _wants_perceptual(unit: Unit, config: SweepConfig) -> bool:
     mode = config.perceptual
     if mode == "all":
         return True
-    # FLIP costs 0.2-2 s a point (most of a sweep's time): the transport comparison (PRT points, and
+    # FLIP is most of a point's cost: the transport comparison (PRT points, and
     # the unshadowed points of a scene swept for PRT only) is judged by the error statistics alone
     if mode == "none" or unit.transport != "unshadowed" or unit.group.scene not in config.scenes:
         return False
@@ -239,7 +239,7 @@ def _radiance_errors(ctx: GroupContext, coefficients) -> np.ndarray:
     """Relative L2 error over the sphere of each set's reconstructed light, by Parseval (P,)."""
     from ..sh.reconstruction import reconstruction_error_batch, squared_norm
 
-    # ||L||^2 of the group's map (exact; 80 ms at 1024 x 512): once per lighting, shared by its groups
+    # ||L||^2 of the group's map (exact, a pass over every texel): once per lighting, shared by its groups
     norm = _RADIANCE_NORMS.get_or_compute(_lighting_key(ctx), lambda: _read_only(squared_norm(ctx.env.bitmap)))
     return reconstruction_error_batch(coefficients, ctx.exact, norm)
 

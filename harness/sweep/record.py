@@ -22,8 +22,8 @@ POINTS_DIR = "points"
 class UnitWriter:
     """Writes finished units on one background thread, in the order they were submitted.
 
-    A unit's files (images, then its part, then its record) take ~10 ms of
-    compression and fsync per image, most of it outside the GIL, so writing
+    A unit's files (images, then its part, then its record) are mostly
+    compression and fsync, outside the GIL, so writing
     beside the next unit's computation keeps the second core and the disk busy
     instead of the sweep waiting. A write that raises stops the writing: every
     later :meth:`submit` raises it (the executor reports those groups), and
