@@ -601,7 +601,7 @@ def decomposition_figure(rows) -> bytes | None:
 def _tile_cell(images: Path, name: str, caption: str) -> str:
     from .page import tile
 
-    img = tile(images, name, f"{name}: {caption}")
+    img = tile(images, name, caption)
     return f"<td>{img}<div class='tilelabel'>{html.escape(caption)}</div></td>" if img else "<td></td>"
 
 
