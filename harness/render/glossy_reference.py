@@ -531,6 +531,25 @@ def _grid_point(m, k, n: int, nodes):
     return (m.Float(col) + 0.5) * (1.0 / n), x, w
 
 
+def _grid_table(m, n: int, glossy: bool):
+    """Per grid point k of the n x n rule, RGBA-packed float32 (sin phi, cos phi, x', w') (Dr.Jit Float, 4 n^2).
+
+    phi = 2 pi s; glossy: x' = r(x) (:func:`_stretch`), w' = w r'(x) / n; diffuse: x' = x, w' = w / n.
+    """
+    t, w = np.polynomial.legendre.leggauss(int(n))
+    x, w = 0.5 * (t + 1.0), 0.5 * w
+    s = (np.arange(n) + 0.5) / n
+    xx, ss = np.meshgrid(x, s, indexing="ij")  # row = x index, column = s index: k = row n + col
+    ww = np.broadcast_to(w[:, None], xx.shape)
+    if glossy:
+        y = 1.0 - xx
+        xs, ws = 1.0 - y ** 3, ww * 3.0 * y * y / n
+    else:
+        xs, ws = xx, ww / n
+    table = np.stack([np.sin(2 * np.pi * ss), np.cos(2 * np.pi * ss), xs, ws], axis=-1).reshape(-1, 4)
+    return m.Float(backend.aligned(table.ravel(), np.float32))
+
+
 def _gauss_table(m, n: int):
     t, w = np.polynomial.legendre.leggauss(int(n))
     return m.Float(backend.aligned(np.concatenate([0.5 * (t + 1.0), 0.5 * w]), np.float32))
@@ -656,25 +675,29 @@ def _lobe_sum(bsdf, lobe: Lobe, radiance, points, normals: np.ndarray, wo: np.nd
     acc = dr.zeros(mi.Vector3f, count)
     if radiance is not None:
         n_points = grid * grid
-        nodes = _gauss_table(m, grid)
         glossy = lobe.alpha is not None
-        if glossy:
-            alpha2 = float(lobe.alpha) ** 2
-            distr = mi.MicrofacetDistribution(mi.MicrofacetType.GGX if lobe.ggx else mi.MicrofacetType.Beckmann,
-                                              float(lobe.alpha), False)
+        alpha2 = float(lobe.alpha) ** 2 if glossy else 0.0
+
+        table = _grid_table(m, grid, glossy)
+        inv_pi_alpha2 = 1.0 / (math.pi * alpha2) if glossy else 0.0
 
         def grid_weight(k):
             """(wi in the local frame, f cos times the rule's weight over the density) of grid point k."""
-            s_, x, w = _grid_point(m, k, grid, nodes)
-            sin_p, cos_p = dr.sincos(2.0 * math.pi * s_)
+            sin_p, cos_p, x, w = dr.gather(m.Array4f, table, k)
             if glossy:
                 t_max = _horizon_cdf(wo_l, cos_p, sin_p, alpha2, lobe.ggx)
-                r = _stretch(x)
-                h = _half_vector(sin_p, cos_p, r * t_max, alpha2, lobe.ggx)
+                t = x * t_max  # x holds r(x) here, w the rule's weight times r'(x)
+                tan2 = alpha2 * (t * dr.rcp(1.0 - t) if lobe.ggx else -dr.log(1.0 - t))
+                cos_t = dr.rsqrt(1.0 + tan2)
+                sin_t = dr.safe_sqrt(1.0 - cos_t * cos_t)
+                h = mi.Vector3f(sin_t * cos_p, sin_t * sin_p, cos_t)
                 wi = mi.reflect(wo_l, h)
                 dot_h = dr.dot(wi, h)
+                # D(h) cos(theta_h) from t: GGX (1 - t)^2 / (pi alpha^2 cos^3), Beckmann (1 - t) / (pi alpha^2 cos^3)
+                one_t = 1.0 - t
+                d_cos = (one_t * one_t if lobe.ggx else one_t) * inv_pi_alpha2 * dr.rcp(cos_t * cos_t * cos_t)
                 # solid angle per unit (s, x): 4 (wi . h) t_max r'(x) / (D(h) cos(theta_h))
-                jacobian = 4.0 * dot_h * t_max * _stretch_derivative(x) * dr.rcp(distr.eval(h) * h.z)
+                jacobian = 4.0 * dot_h * t_max * dr.rcp(d_cos)
                 ok = front & (wi.z > 0) & (dot_h > 0) & (t_max > 0)
             else:
                 st = dr.safe_sqrt(1.0 - x * x)
@@ -682,7 +705,7 @@ def _lobe_sum(bsdf, lobe: Lobe, radiance, points, normals: np.ndarray, wo: np.nd
                 jacobian = m.Float(2.0 * math.pi)
                 ok = front & (x > 0)
             value = bsdf.eval(ctx, si, wi)
-            scale = dr.select(ok & dr.isfinite(jacobian), w * (1.0 / grid) * jacobian, 0.0)
+            scale = dr.select(ok & dr.isfinite(jacobian), w * jacobian, 0.0)
             return wi, mi.Vector3f(value.x * scale, value.y * scale, value.z * scale)
 
         if hasattr(radiance, "eval_dr"):
