@@ -354,7 +354,9 @@ def prefilter_bitmap(bitmap, alpha: float, *, size: tuple[int, int] | None = Non
     step = width // w_out
     out = np.empty((h_out, w_out, b.shape[2]))
     a2 = alpha * alpha
-    for j, theta_r in enumerate(np.arange(h_out) * (math.pi / (h_out - 1))):
+
+    def output_row(j: int) -> None:
+        theta_r = j * (math.pi / (h_out - 1))
         # only cells within pi/2 of theta_r reach r's hemisphere (r . l <= cos(theta - theta_r))
         c0 = max(0, math.floor((theta_r - 0.5 * math.pi) / d_theta))
         c1 = min(height - 1, math.ceil((theta_r + 0.5 * math.pi) / d_theta))
@@ -365,12 +367,51 @@ def prefilter_bitmap(bitmap, alpha: float, *, size: tuple[int, int] | None = Non
         correlation = sum(p[0] for p in parts)
         total = sum(p[1] for p in parts)
         out[j] = np.fft.irfft(correlation, n=width, axis=0)[::step] / total
+
+    # each output row alone, in a fixed order within it: the same bits on any number of threads
+    backend.run_parallel(output_row, range(h_out), backend.worker_threads())
     return out
 
 
 _PREFILTER_CACHE: dict = {}
 _PREFILTER_CACHE_SIZE = 16
 _PREFILTER_LOCK = threading.Lock()  # a sweep's groups may shade from several threads
+
+
+PREFILTER_CACHE_FORMAT = 1
+
+
+def _cached_prefilter(env, alpha: float, size, sub_samples) -> np.ndarray:
+    """:func:`prefilter_bitmap` of ``env``'s bitmap (float32), cached on disk (``$SHBENCH_CACHE_DIR/prefiltered``,
+    else ``~/.cache/shbench/prefiltered``), keyed by the bitmap's content, alpha, the size and points, and
+    this module's source."""
+    import os
+    import sys
+    from pathlib import Path
+
+    from .cache import ArrayCache, cache_key, source_hash
+
+    root = os.environ.get("SHBENCH_CACHE_DIR")
+    directory = (Path(root).expanduser() if root else Path.home() / ".cache" / "shbench") / "prefiltered"
+    cache = ArrayCache(directory, label="prefiltered", format=PREFILTER_CACHE_FORMAT, dtypes={"bitmap": np.float32})
+    inputs = {"format": PREFILTER_CACHE_FORMAT, "bitmap": _bitmap_hash(env.bitmap), "alpha": float(alpha),
+              "size": None if size is None else [int(x) for x in size],
+              "sub_samples": None if sub_samples is None else int(sub_samples),
+              "code": source_hash(sys.modules[__name__])}
+    key = cache_key(inputs)
+    found = cache.load_arrays(key, ("bitmap",))
+    if found is not None:
+        return found[0]["bitmap"]
+    bitmap = prefilter_bitmap(env.bitmap, alpha, size=size, sub_samples=sub_samples).astype(np.float32)
+    cache.store_arrays(key, {"bitmap": bitmap}, {"inputs": inputs})
+    return bitmap
+
+
+def _bitmap_hash(bitmap) -> str:
+    import hashlib
+
+    b = np.ascontiguousarray(bitmap)
+    return hashlib.sha256(repr((b.dtype.str, b.shape)).encode() + b.tobytes()).hexdigest()
 
 
 def prefilter_environment(env, alpha: float, *, size: tuple[int, int] | None = None,
@@ -398,7 +439,7 @@ def prefilter_environment(env, alpha: float, *, size: tuple[int, int] | None = N
     if alpha == 0.0:
         bitmap = np.asarray(env.bitmap, dtype=np.float32)
     else:
-        bitmap = prefilter_bitmap(env.bitmap, alpha, size=size, sub_samples=sub_samples).astype(np.float32)
+        bitmap = _cached_prefilter(env, alpha, size, sub_samples)
     result = PrefilteredEnvironment(bitmap, np.asarray(env.to_world, dtype=np.float64), alpha)
     with _PREFILTER_LOCK:
         while len(_PREFILTER_CACHE) >= _PREFILTER_CACHE_SIZE:
