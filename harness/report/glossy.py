@@ -427,7 +427,7 @@ def error_vs_degree_figure(rows) -> bytes | None:
     Filled markers where resolved, open ``v`` at the 95 % upper bound where not (:func:`harness.report.plots._curve`);
     dotted levels: each α's split-sum error (an open ``v`` at the right edge when that is a bound).
     """
-    from .plots import _add_levels, _curve, _degree_axis, _plt, _png
+    from .plots import _add_levels, _curve, _degree_axis, _plt
 
     rows = _rows(rows)
     lobes, colors = _lobe_curves(rows)
@@ -620,7 +620,6 @@ def image_grid(images: Path, rows, scene_envmap_groups, envmap: str, gt_names: d
     (:func:`harness.report.seed_section.hdr_tile`), the others as their PNG.
     """
     from ..io_utils import image_stem
-    from .page import LEGEND  # noqa: F401  (the section states the legend once)
 
     curves = _curves(rows)
     degrees = [d for d in IMAGE_DEGREES if d in set(_swept(rows))]

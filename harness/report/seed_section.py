@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import base64
 import html
-import math
 from pathlib import Path
 
 import numpy as np
@@ -231,7 +230,10 @@ def _error_of(rows, scene, envmap, degree):
 
 
 def _pct(value) -> str:
-    return "–" if value is None or not math.isfinite(value) else f"{100 * value:.2f} %"
+    """A relative error as every table shows it (:func:`harness.metrics.format_error`: never ``0.00 %``)."""
+    from ..metrics import format_error
+
+    return format_error(value)
 
 
 def grid_section(folder: Path, figures: dict, rows: list) -> str:
