@@ -47,6 +47,7 @@ SPLIT_SUM = "split-sum"
 Z_FLAG = 3.0  # |z| above this: the reference and Mitsuba disagree by more than three standard errors
 FOCUS_ALPHA = 0.3  # the findings sentence's lobe (the gate's middle α), or the swept α nearest to it
 FOCUS_DEGREE = 8  # ... and degree (the sweep's usual top of the diffuse part), or the largest swept below
+FOCUS_THRESHOLD = 0.05  # ... and the threshold of its "within on every map from degree d" (the middle one)
 
 
 # ------------------------------------------------------------------ the rows
@@ -355,7 +356,8 @@ def glossy_finding(rows, *, alpha: float = FOCUS_ALPHA, degree: int = FOCUS_DEGR
     At the GGX lobe whose α is nearest ``alpha`` (ties: the smaller) and the degree ``degree`` (else the
     largest swept degree below it, else the smallest swept): the range over its groups' envmaps of the
     ``sh-exact-brdf`` error and of the best zonal method's (:func:`best_zonal_method`), the split-sum
-    range, and the degree from which ``sh-exact-brdf`` is within 5 % on every map (:func:`degree_needed`).
+    range, and the degree from which ``sh-exact-brdf`` is within :data:`FOCUS_THRESHOLD` on every map
+    (:func:`degree_needed`).
     Ranges as :func:`harness.report.findings.findings` states them (``at most`` with any bound).
     """
     from .findings import Finding, _cell, _span
@@ -397,12 +399,13 @@ def glossy_finding(rows, *, alpha: float = FOCUS_ALPHA, degree: int = FOCUS_DEGR
     if split_text:
         text += f"; split-sum's is {split_text}"
         numbers["split_sum"] = split_n
-    every = _worst([degree_needed({d: error_cell(r) for d, r in c.items() if d is not None}, 0.05)
+    every = _worst([degree_needed({d: error_cell(r) for d, r in c.items() if d is not None}, FOCUS_THRESHOLD)
                     for c in exact.values()])
     numbers["exact_5pct_every_map"] = None if every is None else every.degree
+    within = _threshold_text(FOCUS_THRESHOLD)
     if every is not None:
-        text += (f"; no swept degree (up to {every.largest}) is shown to put {EXACT} within 5 % on every map"
-                 if every.degree is None else f"; {EXACT} is within 5 % on every map from degree {every}")
+        text += (f"; no swept degree (up to {every.largest}) is shown to put {EXACT} within {within} on every map"
+                 if every.degree is None else f"; {EXACT} is within {within} on every map from degree {every}")
     return Finding("glossy", text + ".", numbers)
 
 
