@@ -97,6 +97,30 @@ def test_a_mitsuba_ground_truth_is_recovered_within_its_noise(sphere):
     assert _relative(estimate.coefficients, truth) < 10 * np.linalg.norm(estimate.standard_error) / np.linalg.norm(truth)
 
 
+@pytest.mark.slow
+def test_a_mitsuba_ground_truth_of_a_real_map_gives_the_exact_images_estimate_within_its_noise(sphere):
+    """sunset's GT against its exact irradiance image, both through the same estimator on the same pixels
+    (alpha = 1, the G-buffer at 4 x 4 sub-samples as the render's box filter): they share the estimator's
+    bias (the l >= 4 irradiance a half-view cannot separate), so what differs is the GT's noise."""
+    from scipy.stats import norm
+
+    from harness.render.groundtruth import GroundTruthSettings, render_ground_truth
+    from harness.scoring.estimate import DEFAULT_SUBPIXEL
+
+    spec, assets, _ = sphere
+    gbuffer = build_gbuffer(assets, subpixel=DEFAULT_SUBPIXEL)
+    env = spec.light(load_environment("sunset"))
+    halves = render_ground_truth(assets, env, GroundTruthSettings(spp=256, seed=4), cache=False).halves
+    halves = halves.astype(np.float64)
+    covered = (halves[..., 3].mean(axis=0) >= 1.0).astype(np.float64)
+    variance = ((halves[0, ..., :3] - halves[1, ..., :3]) / 2) ** 2
+    exact = estimate_lighting(reference_image(gbuffer, env).image, gbuffer, degree=2, alpha=covered)
+    rendered = estimate_lighting(halves[..., :3].mean(axis=0), gbuffer, degree=2, alpha=covered, variance=variance)
+    k = norm.isf((1 - (1 - 1e-3) ** (1 / exact.coefficients.size)) / 2)
+    z = (rendered.coefficients - exact.coefficients) / rendered.standard_error
+    assert np.max(np.abs(z)) < k, f"max |z| = {np.max(np.abs(z)):.2f} (limit {k:.2f})"
+
+
 def test_estimate_command_writes_coefficients_the_gate_reads(sphere, tmp_path, capsys):
     from harness.gate.external import read_coefficients_file
     from harness.render.output import write_exr
@@ -108,7 +132,8 @@ def test_estimate_command_writes_coefficients_the_gate_reads(sphere, tmp_path, c
     image = tmp_path / "courtyard.exr"
     write_exr(image, rgba)
     out = tmp_path / "courtyard.json"
-    assert main(["estimate", str(image), "--scene", "sphere", "--envmap", "courtyard", "-o", str(out)]) == 0
+    assert main(["estimate", str(image), "--scene", "sphere", "--envmap", "courtyard", "--subpixel", "1",
+                 "-o", str(out)]) == 0
     assert "wrote" in capsys.readouterr().err
     doc = json.loads(out.read_text())
     assert doc["method"] == "estimate" and doc["degree"] == 2 and doc["unobservable"] == []

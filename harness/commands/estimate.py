@@ -18,6 +18,9 @@ def add_parser(sub):
     p.add_argument("--scene", "-s", required=True, help="bundled scene name (scenes/*.toml) or a scene TOML file")
     p.add_argument("--degree", "-L", type=int, default=2,
                    help="highest SH degree estimated (default 2: the part a Lambertian image reveals in practice)")
+    p.add_argument("--subpixel", type=int, default=None,
+                   help="G-buffer sub-samples per pixel side (default 4: a render's box-filtered pixels; 1 for "
+                        "pixel-centre images such as harness's exact references)")
     p.add_argument("--envmap", help="name of the lighting, written into the JSON for `gate` and `score` (optional)")
     p.add_argument("-o", "--output", help="JSON file to write (default: print to stdout)")
     p.set_defaults(func=run)
@@ -28,7 +31,10 @@ def run(args) -> int:
     from ..io_utils import write_json_atomic
     from ..scoring.estimate import estimate_from_file
 
-    estimate = estimate_from_file(args.image, args.scene, degree=args.degree)
+    from ..scoring.estimate import DEFAULT_SUBPIXEL
+
+    estimate = estimate_from_file(args.image, args.scene, degree=args.degree,
+                                  subpixel=DEFAULT_SUBPIXEL if args.subpixel is None else args.subpixel)
     doc = estimate.to_json(envmap=args.envmap, image=str(args.image))
     if args.output:
         write_json_atomic(args.output, doc)

@@ -42,6 +42,11 @@ from ..errors import UserError
 
 #: singular values below this fraction of the largest make a coefficient unobservable (rank deficiency)
 RANK_TOLERANCE = 1e-9
+#: sub-samples per pixel side of the G-buffer that models a rendered pixel: a path tracer's pixel is the box
+#: integral over its footprint, and near the silhouette the normals turn fast inside it. Measured on the
+#: sphere under courtyard (256 spp): the pixel-centre model is 5.6 % off the render in the outer ring of fully
+#: covered pixels, 4 x 4 sub-samples 0.1 % (within the render's noise further in)
+DEFAULT_SUBPIXEL = 4
 
 
 @dataclass(frozen=True)
@@ -247,7 +252,7 @@ def estimate_lighting(image, gbuffer, *, degree: int = 2, alpha=None, variance=N
                             scene_name)
 
 
-def estimate_from_file(image_path, scene, *, degree: int = 2) -> LightingEstimate:
+def estimate_from_file(image_path, scene, *, degree: int = 2, subpixel: int = DEFAULT_SUBPIXEL) -> LightingEstimate:
     """:func:`estimate_lighting` of an HDR image file rendered with a scene's camera.
 
     Parameters
@@ -255,17 +260,22 @@ def estimate_from_file(image_path, scene, *, degree: int = 2) -> LightingEstimat
     image_path : path to an EXR (RGB or RGBA; alpha = coverage) or Radiance HDR
     scene : a bundled scene name (``scenes/*.toml``) or a scene TOML path
     degree : int
+    subpixel : int
+        Sub-samples per pixel side of the G-buffer (default :data:`DEFAULT_SUBPIXEL`: the box-filtered
+        pixels of a render); 1 models pixel-centre images (harness's own exact reference images).
     """
     from ..render.gbuffer import build_gbuffer
     from ..scene.build import build_assets
     from ..scene.spec import load_scene
 
+    if isinstance(subpixel, bool) or not isinstance(subpixel, (int, np.integer)) or subpixel < 1:
+        raise UserError(f"--subpixel must be an integer >= 1, got {subpixel!r}")
     spec = load_scene(scene)
     if spec.material.is_glossy:
         raise UserError(f"scene {spec.name} has the glossy material {spec.material.name}: the estimator "
                         "models a Lambertian object only")
     rgb, alpha = read_hdr_image(image_path)
-    gbuffer = build_gbuffer(build_assets(spec))
+    gbuffer = build_gbuffer(build_assets(spec), subpixel=subpixel)
     return estimate_lighting(rgb, gbuffer, degree=degree, alpha=alpha, scene_name=spec.name,
                              environment_rotation=spec.environment_rotation)
 
@@ -312,7 +322,7 @@ def perturb(coefficients, name: str, env=None) -> np.ndarray | None:
 
 
 def example_predictions(output, envmaps=None, *, scene: str = "sphere", degree: int = 2, render: str = "reference",
-                        spp: int = 256) -> dict:
+                        spp: int = 256, subpixel: int = DEFAULT_SUBPIXEL) -> dict:
     """Estimates of bundled maps from renders of ``scene``, and their perturbed copies, as files.
 
     Writes ``output/estimate/<map>.json`` and ``output/<perturbation>/<map>.json`` (our coefficient
@@ -329,8 +339,11 @@ def example_predictions(output, envmaps=None, *, scene: str = "sphere", degree: 
     scene : a Lambertian scene (default the sphere)
     degree : int
     render : {"reference", "mitsuba"}
-        ``reference``: the exact irradiance image (noise-free); ``mitsuba``: a path-traced ground
-        truth at ``spp`` (its variance propagated into the standard errors).
+        ``reference``: the exact irradiance image (noise-free; the mean over the G-buffer's
+        sub-samples); ``mitsuba``: a path-traced ground truth at ``spp`` (its variance propagated
+        into the standard errors).
+    subpixel : int
+        Sub-samples per pixel side of the G-buffer (see :data:`DEFAULT_SUBPIXEL`).
     """
     from ..envmap import bundled_names, load_environment
     from ..io_utils import write_json_atomic
@@ -343,8 +356,9 @@ def example_predictions(output, envmaps=None, *, scene: str = "sphere", degree: 
     out = Path(output)
     spec = load_scene(scene)
     assets = build_assets(spec)
-    gbuffer = build_gbuffer(assets)
-    manifest = {"scene": spec.name, "degree": degree, "render": render, "maps": {}, "sets": {}}
+    gbuffer = build_gbuffer(assets, subpixel=subpixel)
+    manifest = {"scene": spec.name, "degree": degree, "render": render, "subpixel": subpixel, "maps": {},
+                "sets": {}}
     pooled = {p: {"copies": [], "truths": [], "estimates": [], "envs": []} for p in PERTURBATIONS}
     for name in envmaps or bundled_names():
         env = load_environment(name)
