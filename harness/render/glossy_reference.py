@@ -156,6 +156,8 @@ BRIGHT_POINTS = 2048
 # for lobes too narrow even then; measured: studio at alpha 0.5 met the tolerance at 1127 points where
 # uniform blocks would have needed 40 times more)
 MAP_GAIN = 30.0
+# the largest angle [rad] between the Gauss points of a bitmap's cells (cell_nodes): a 512-row map's cell
+MAX_NODE_SPACING = math.pi / 511
 # the width (radians, like alpha) a diffuse lobe's blocks are sized for
 DIFFUSE_WIDTH = 0.5
 
@@ -385,12 +387,17 @@ class BrightPart:
         height, cols = self.hot.shape[0] - 1, self.hot.shape[1]
         local, weight = self._cell_nodes(q)  # (C, q^2, 3) each
         lum = np.abs(rec709_luminance(weight))
-        values = np.concatenate([weight.sum(axis=1), (local * lum[..., None]).sum(axis=1), lum.sum(axis=1)[:, None]],
-                                axis=1)  # (C, 7): power RGB, luminance-weighted direction sum, luminance
+        values = np.concatenate([weight, local * lum[..., None], lum[..., None]], axis=2)
+        # (C, q^2, 7): power RGB, luminance-weighted direction, luminance of every node; the tree's level 0 is a
+        # node's share of its cell (q x q sub-cells), so that the blocks of a coarse map can be finer than a cell
         side = 1 << MAX_LEVEL
-        grid = np.zeros((-(-height // side) * side, -(-cols // side) * side, 7))
-        grid[self.cells[:, 0], self.cells[:, 1]] = values
-        delta = math.pi / height
+        q = int(q)
+        grid = np.zeros((-(-height * q // side) * side, -(-cols * q // side) * side, 7))
+        node = np.arange(q * q)
+        rows = self.cells[:, 0:1] * q + node[None, :] // q
+        columns = self.cells[:, 1:2] * q + node[None, :] % q
+        grid[rows, columns] = values
+        delta = math.pi / height / q
         levels, energies = [], []
         for level in range(MAX_LEVEL + 1):
             if level:
@@ -806,6 +813,17 @@ def _split(source, factor: float):
     return parts[factor]
 
 
+def cell_nodes(height: int) -> int:
+    """Gauss points per side of a bilinear cell: enough that a cell's side is at most :data:`MAX_NODE_SPACING`.
+
+    The cells' rule is not refined by ``refine`` (a 1024 x 512 map's cell is
+    0.35 degrees: its midpoint is exact to ~1e-6), so a coarse map gets more
+    points per cell from the start (measured: a 64-row constant map's white
+    furnace at alpha 0.5 kept a -3e-4 bias through two refinements with one).
+    """
+    return max(1, math.ceil((math.pi / (int(height) - 1)) / MAX_NODE_SPACING))
+
+
 def plan(lobe: Lobe, source, refine: int = 0) -> Rule:
     """The rule of ``lobe`` against a radiance source at refinement ``refine``.
 
@@ -822,17 +840,18 @@ def plan(lobe: Lobe, source, refine: int = 0) -> Rule:
         return Rule("grid", source, np.zeros((0, 3)), np.zeros((0, 3)), 0.0)
     scale = 4 ** int(refine)
     height, width = source.env.bitmap.shape[:2]
+    nodes = cell_nodes(height)
     # uniform blocks would need an indicator of cells delta^2 / (points width^2); the quadtree gains on a
     # high-dynamic-range map, but not MAP_GAIN times: beyond that the whole map's tree is not even built
     uniform = (height - 1) * width * (math.pi / (height - 1)) ** 2 / (MAP_POINTS * lobe.width ** 2)
     if uniform <= MAP_GAIN * MERGE_TOLERANCE:
         full = _parts(source)[None]
-        if full.adaptive_points(lobe.width, MERGE_TOLERANCE, MAP_POINTS)[2] <= MERGE_TOLERANCE:
-            d, w, ind = full.adaptive_points(lobe.width, MERGE_TOLERANCE / scale, MAP_POINTS * scale)
+        if full.adaptive_points(lobe.width, MERGE_TOLERANCE, MAP_POINTS, nodes)[2] <= MERGE_TOLERANCE:
+            d, w, ind = full.adaptive_points(lobe.width, MERGE_TOLERANCE / scale, MAP_POINTS * scale, nodes)
             return Rule("map", None, d, w, ind)
     factor = BRIGHT_FACTOR
     residual, bright = _split(source, factor)
-    d, w, ind = bright.adaptive_points(lobe.width, BRIGHT_TOLERANCE / scale, BRIGHT_POINTS * scale)
+    d, w, ind = bright.adaptive_points(lobe.width, BRIGHT_TOLERANCE / scale, BRIGHT_POINTS * scale, nodes)
     return Rule(f"lobe{factor:g}", residual, d, w, ind)
 
 
