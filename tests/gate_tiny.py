@@ -82,3 +82,45 @@ def make_tiny(folder: Path) -> Path:
     result = run_gate(load_config(path), update_baseline=True)
     assert result.exit_code == 0, result.table()
     return path
+
+
+GLOSSY_TOML = textwrap.dedent("""\
+    name = "tiny-glossy"
+    false_alarm_rate = 0.001
+
+    [ground_truth]
+    spp = 1024
+    resolution = 24
+    subpixel = 2
+    variant = "llvm_ad_rgb"
+
+    [glossy]
+    scenes = ["sphere"]
+    envmaps = ["city@64x32", "synthetic:constant"]
+    materials = ["ggx:0.1", "ggx:0.3", "ggx:0.7"]
+    degrees = [2, 4]
+    max_degree = 4
+    resolved_fraction = 0.1
+
+    [regression]
+    enabled = false
+    """)
+
+
+def make_tiny_glossy(folder: Path) -> Path:
+    """A tiny ``[glossy]``-only config (24 x 24 sphere, three alphas, a 64 x 32 map and the white furnace)
+    with limits derived from a clean run as configs/gate.toml's are; returns the config path."""
+    from harness.gate import load_config, run_gate
+    from harness.gate.derive import limits_toml
+
+    path = Path(folder) / "tiny-glossy.toml"
+    tables = []
+    for material in ("ggx:0.1", "ggx:0.3", "ggx:0.7"):
+        tables.append(f'[glossy.limits."sphere/{material}"]\n"city@64x32" = {{ 2 = 1.0, 4 = 1.0 }}\n'
+                      '"synthetic:constant" = { 2 = 1.0, 4 = 1.0 }\n')
+    path.write_text(GLOSSY_TOML + "\n" + "\n".join(tables))
+    clean = run_gate(load_config(path))
+    assert clean.exit_code == 0, clean.table()
+    config = load_config(path)
+    path.write_text(GLOSSY_TOML + "\n" + limits_toml(config, clean.measurements))
+    return path

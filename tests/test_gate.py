@@ -274,6 +274,11 @@ def test_default_config_is_complete():
     for scene in config.exact.scenes:
         for envmap in config.exact.envmaps:
             assert set(config.exact.limits[(scene.label, envmap.text)]) == {1, 2, 4, 8, 16}
+    # issue 29: GGX at alpha 0.1, 0.3, 0.7 against the glossy references at L 2, 4, 8, 16, the furnace among them
+    assert config.glossy.materials == ("ggx:0.1", "ggx:0.3", "ggx:0.7")
+    assert set(config.glossy.degrees) == {2, 4, 8, 16}
+    assert "synthetic:constant" in {e.text for e in config.glossy.envmaps}
+    assert all(set(per) == {2, 4, 8, 16} for per in config.glossy.limits.values())
     baseline = json.loads(config.regression.baseline.read_text())
     assert baseline["api_version"] == 1 and baseline["config_hash"] == config.config_hash()
 

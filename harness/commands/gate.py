@@ -69,6 +69,10 @@ def run(args) -> int:
         print()
     if external is not None:
         print(_diagnosis(external, result))
+    glossy = [c.detail.split("; diagnosis: ", 1)[1] for c in result.checks
+              if c.rule == "glossy" and c.status == "fail" and "; diagnosis: " in c.detail]
+    for note in dict.fromkeys(glossy):  # one line per distinct diagnosis (all failed glossy checks share it)
+        print(f"glossy diagnosis: {note}")
     print(f"{verdict(result.checks)} ({len(result.checks)} checks, k = {result.k:.2f}, {result.seconds:.1f} s); "
           f"wrote {result.output}/gate.md and gate.json")
     if args.derive_limits:

@@ -14,10 +14,10 @@ prove the gate can fail in :mod:`harness.gate.mutations`.
 
 from .config import DEFAULT_CONFIG, GateConfig, Lighting, from_dict, load_config
 from .external import CONVENTIONS, ExternalCoefficients, from_ours, load_external, to_ours
-from .mutations import MUTATIONS, Mutation, applied
+from .mutations import GLOSSY_MUTATIONS, MUTATIONS, Mutation, applied
 from .rules import FAIL, PASS, RULES, UNRESOLVED, Check
 from .run import GateResult, run_gate
 
-__all__ = ["CONVENTIONS", "DEFAULT_CONFIG", "FAIL", "MUTATIONS", "PASS", "RULES", "UNRESOLVED", "Check",
+__all__ = ["CONVENTIONS", "DEFAULT_CONFIG", "FAIL", "GLOSSY_MUTATIONS", "MUTATIONS", "PASS", "RULES", "UNRESOLVED", "Check",
            "ExternalCoefficients", "GateConfig", "GateResult", "Lighting", "Mutation", "applied", "from_dict",
            "from_ours", "load_config", "load_external", "run_gate", "to_ours"]

@@ -19,6 +19,8 @@ Metrics (lower is better for all):
   at every degree 0..max (not only the judged ones);
 * ``exact/<scene>/<envmap>/L<d>`` -- SH error against the exact reference at every
   degree 0..max (deterministic; its standard error is the reference's accuracy);
+* ``glossy/<scene>/<envmap> <material>/L<d>`` -- SH glossy error against the glossy
+  reference at every degree 0..max (deterministic; its standard error is the reference's accuracy);
 * ``mc/<envmap>/<sampler>/N<n>`` -- RMS relative coefficient error of MC
   projection over the seeds.
 """
@@ -46,6 +48,9 @@ def metrics_of(measurements) -> dict:
     for p in getattr(measurements, "exact", ()):
         for d, e in p.errors.items():  # deterministic: uncertain only by the reference's own accuracy
             out[f"exact/{p.group.label}/L{d}"] = {"value": e, "stderr": p.accuracy}
+    for p in getattr(measurements, "glossy", ()):
+        for d, e in p.errors.items():
+            out[f"glossy/{p.group.label}/L{d}"] = {"value": e, "stderr": p.accuracy}
     for p in measurements.monte_carlo:
         out[f"mc/{p.lighting}/{p.sampler}/N{p.n_samples}"] = {"value": p.rms, "stderr": p.rms * p.log_rms_se}
     return out

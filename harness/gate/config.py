@@ -138,6 +138,26 @@ class Exact:
 
 
 @dataclass(frozen=True)
+class Glossy:
+    """SH glossy shading against the convex glossy references, per (scene, material, envmap, degree).
+
+    ``limits[(scene, material)][envmap][degree]``; ``method`` is a key of
+    :data:`harness.render.glossy_shading.GLOSSY_METHODS` with an SH transfer
+    (:func:`harness.render.glossy_transfer.zonal_transfer`); ``resolved_fraction``
+    as :class:`Exact`'s.
+    """
+
+    scenes: tuple[SceneRef, ...] = ()
+    envmaps: tuple[Lighting, ...] = ()
+    materials: tuple[str, ...] = ()
+    method: str = "zonal"
+    degrees: tuple[int, ...] = (2, 4, 8, 16)
+    max_degree: int = 16
+    limits: dict = field(default_factory=dict)
+    resolved_fraction: float = 0.01
+
+
+@dataclass(frozen=True)
 class Curves:
     """Shape of the error curves (degree; MC sample count; sampler ranking)."""
 
@@ -185,6 +205,7 @@ class GateConfig:
     source: str = "<dict>"
     sanitize: bool = False  # zero NaN/Inf/large negative envmap texels instead of refusing (harness.envmap.io)
     exact: Exact = field(default_factory=Exact)
+    glossy: Glossy = field(default_factory=Glossy)
 
     def to_dict(self) -> dict:
         """JSON-able form; scenes and envmaps by their labels as written (machine-independent)."""
@@ -212,6 +233,12 @@ class GateConfig:
                       "limits": {f"{s}/{e}": {str(d): v for d, v in per.items()}
                                  for (s, e), per in self.exact.limits.items()}},
             "byo": {"scenes": [s.label for s in self.byo.scenes], "allowance": self.byo.allowance},
+            "glossy": {"scenes": [s.label for s in self.glossy.scenes],
+                       "envmaps": [e.label for e in self.glossy.envmaps], "materials": list(self.glossy.materials),
+                       "method": self.glossy.method, "degrees": list(self.glossy.degrees),
+                       "max_degree": self.glossy.max_degree, "resolved_fraction": self.glossy.resolved_fraction,
+                       "limits": {f"{s}/{m}/{e}": {str(d): v for d, v in per.items()}
+                                  for (s, m, e), per in self.glossy.limits.items()}},
             **({"sanitize": True} if self.sanitize else {}),
         }
 
@@ -223,6 +250,8 @@ class GateConfig:
                     "curves": doc["curves"]}
         if self.exact.scenes:  # configs without [exact] keep their hash
             measured["exact"] = {k: v for k, v in doc["exact"].items() if k not in ("limits", "resolved_fraction")}
+        if self.glossy.scenes:  # configs without [glossy] keep their hash
+            measured["glossy"] = {k: v for k, v in doc["glossy"].items() if k not in ("limits", "resolved_fraction")}
         return hashlib.sha256(json.dumps(measured, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -350,7 +379,7 @@ def _check_scene(name: str, where: str, base: Path) -> SceneRef:
 
 
 _TOP = {"api_version", "name", "false_alarm_rate", "ground_truth", "validation", "accuracy", "curves",
-        "regression", "noise_budget", "byo", "sanitize", "exact"}
+        "regression", "noise_budget", "byo", "sanitize", "exact", "glossy"}
 
 
 def _limit_tables(reader: "_Reader", table: str, scenes, envmap_names, degrees, source: str) -> dict:
@@ -517,7 +546,42 @@ def from_dict(doc: dict, source: str = "<dict>", base_dir: Path | str = ".") -> 
                   _limit_tables(x.sub("limits"), "exact", x_scenes, x_names, x_degrees, source),
                   x.number("resolved_fraction", 0.01, lo=0.0, hi=1.0, open_lo=True))
     return GateConfig(name, alpha, gt, validation, accuracy, curves, regression, noise, byo, source,
-                      top.boolean("sanitize", False), exact)
+                      top.boolean("sanitize", False), exact, _glossy(top.sub("glossy"), source, base))
+
+
+def _glossy(x: "_Reader", source: str, base: Path) -> Glossy:
+    """The ``[glossy]`` table: convex scenes only, single-lobe GGX materials, an SH method, its limits."""
+    from ..materials import parse_material
+    from ..render.glossy_shading import GLOSSY_METHODS
+    from ..scene import convex_reason, load_scene
+
+    x.check_keys({"scenes", "envmaps", "materials", "method", "degrees", "max_degree", "limits", "resolved_fraction"})
+    scenes = tuple(_check_scene(s, x.where("scenes"), base) for s in x.strings("scenes", []))
+    for scene in scenes:
+        if convex_reason(load_scene(scene.source)) is None:
+            raise UserError(f"{x.where('scenes')}: {scene.label!r} is not proven convex (harness.scene.convex_reason), "
+                            "so the glossy reference is not its truth")
+    materials = []
+    for text in x.strings("materials", []):
+        try:
+            material = parse_material(text)
+        except (UserError, ValueError, TypeError) as error:
+            raise UserError(f"{x.where('materials')}: {error}") from None
+        if material.kind != "ggx":
+            raise UserError(f"{x.where('materials')}: {text!r} is not a single GGX lobe (ggx:ALPHA); the SH glossy "
+                            "methods shade those")
+        materials.append(text)
+    method = x.string("method", "zonal", tuple(name for name, m in GLOSSY_METHODS.items() if m.lighting == "sh"))
+    names = x.strings("envmaps", [])
+    envmaps = tuple(_check_envmap(parse_lighting(e, x.where("envmaps")), x.where("envmaps"), base) for e in names)
+    degrees = x.integers("degrees", [2, 4, 8, 16], 0, 64)
+    max_degree = x.integer("max_degree", max(degrees), lo=max(degrees), hi=64)
+    # limits per "<scene>/<material>" table, each {envmap = {degree = limit}} as [exact.limits.<scene>]
+    keyed = tuple(SceneRef(f"{s.label}/{m}", s.source) for s in scenes for m in materials)
+    table = _limit_tables(x.sub("limits"), "glossy", keyed, names, degrees, source)
+    limits = {(key.split("/", 1)[0], key.split("/", 1)[1], envmap): per for (key, envmap), per in table.items()}
+    return Glossy(scenes, envmaps, tuple(materials), method, degrees, max_degree, limits,
+                  x.number("resolved_fraction", 0.01, lo=0.0, hi=1.0, open_lo=True))
 
 
 def load_config(path=None) -> GateConfig:

@@ -74,4 +74,17 @@ def limits_toml(config, measurements, z: float = LIMIT_Z) -> str:
         out.append(f"[exact.limits.{scene}]")
         out += lines
         out.append("")
+    glossy: dict[str, list[str]] = {}
+    for p in getattr(measurements, "glossy", ()):  # derived as the exact limits: deterministic errors
+        degrees = config.glossy.degrees
+        cells = ", ".join(f"{d} = {exact_limit(p.errors[d], p.accuracy)}" for d in degrees)
+        measured = ", ".join(f"{p.errors[d]:.5g}" for d in degrees)
+        key = p.group.lighting.text
+        key = key if key.replace("-", "").replace("_", "").isalnum() else f'"{key}"'
+        glossy.setdefault(f'"{p.group.scene.label}/{p.material}"', []).append(
+            f"{key} = {{ {cells} }}  # measured {measured}; reference accuracy {p.accuracy:.1e}")
+    for table, lines in glossy.items():
+        out.append(f"[glossy.limits.{table}]")
+        out += lines
+        out.append("")
     return "\n".join(out)

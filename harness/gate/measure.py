@@ -46,10 +46,12 @@ class Group:
     y: np.ndarray  # (M, 3) float64 GT radiance of the judged pixels
     var: np.ndarray  # (M, 3) float64 its per-pixel variance (two halves)
     seconds: dict = field(default_factory=dict)
+    material: str | None = None  # a glossy group's material string; None: the scene's own (diffuse)
 
     @property
     def label(self) -> str:
-        return f"{self.scene.label}/{self.lighting.label}"
+        text = f"{self.scene.label}/{self.lighting.label}"
+        return text if self.material is None else f"{text} {self.material}"
 
     @property
     def floor(self) -> float:
@@ -216,6 +218,7 @@ class ExactPoint:
 class Measurements:
     validation: list = field(default_factory=list)  # BruteForcePoint
     exact: list = field(default_factory=list)  # ExactPoint
+    glossy: list = field(default_factory=list)  # harness.gate.glossy.GlossyPoint
     quadrature: list = field(default_factory=list)  # QuadraturePoint
     monte_carlo: list = field(default_factory=list)  # MonteCarloPoint
     external: list = field(default_factory=list)  # ExternalPoint
@@ -272,8 +275,11 @@ def validation_lighting(lighting: Lighting) -> Lighting:
     return lighting
 
 
-def prepare_group(scene: SceneRef, lighting: Lighting, config: GateConfig) -> Group:
-    """Render (or read the cached) GT, trace the G-buffer, and select the judged pixels."""
+def prepare_group(scene: SceneRef, lighting: Lighting, config: GateConfig, material: str | None = None) -> Group:
+    """Render (or read the cached) GT, trace the G-buffer, and select the judged pixels.
+
+    ``material`` (a :func:`harness.materials.parse_material` string) replaces the scene's own.
+    """
     from .. import render
     from ..render import gbuffer as gbuffer_module
     from ..scene import build_assets, load_scene
@@ -282,6 +288,8 @@ def prepare_group(scene: SceneRef, lighting: Lighting, config: GateConfig) -> Gr
     seconds = {}
     t = time.perf_counter()
     spec = load_scene(scene.source).with_resolution(g.resolution)
+    if material is not None:
+        spec = spec.with_material(material)
     if lighting.rotation_degrees:
         spec = spec.with_environment_rotation(lighting.rotation_axis, lighting.rotation_degrees)
     env = spec.light(load_lighting(lighting))
@@ -300,7 +308,7 @@ def prepare_group(scene: SceneRef, lighting: Lighting, config: GateConfig) -> Gr
     judged = np.flatnonzero(mask.ravel()[gb.pixel_index])
     y = gt.image[mask].astype(np.float64)
     var = gt.variance[mask].astype(np.float64)
-    return Group(scene, lighting, spec, env, gt, gb, mask, judged, y, var, seconds)
+    return Group(scene, lighting, spec, env, gt, gb, mask, judged, y, var, seconds, material)
 
 
 def error_point(group: Group, estimate: np.ndarray) -> ErrorPoint:
@@ -494,6 +502,21 @@ def _run_measurements(config: GateConfig, *, external=None, progress=None) -> Me
             say(f"exact reference {g.label}")
             out.exact.append(measure_exact(g, config.exact.max_degree))
     out.seconds["exact"] = time.perf_counter() - t
+    t = time.perf_counter()
+    if config.glossy.scenes:
+        from .glossy import measure_glossy
+
+        for scene in config.glossy.scenes:
+            for material in config.glossy.materials:
+                for lighting in config.glossy.envmaps:
+                    key = (scene.source, lighting, material)
+                    if key not in out.groups:
+                        say(f"ground truth {scene.label}/{lighting.label} {material}")
+                        out.groups[key] = prepare_group(scene, lighting, config, material)
+                    g = out.groups[key]
+                    say(f"glossy reference {g.label}")
+                    out.glossy.append(measure_glossy(g, material, config.glossy))
+    out.seconds["glossy"] = time.perf_counter() - t
     t = time.perf_counter()
     for lighting in config.curves.mc_envmaps:
         say(f"monte carlo {lighting.label}")

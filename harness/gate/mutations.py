@@ -39,6 +39,9 @@ class Mutation:
     description : str
         The bug, as a user would meet it.
     make : callable(original) -> replacement
+    diagnosis : str
+        Key of :data:`harness.gate.glossy.MISTAKES` the gate's diagnosis must name
+        (empty: the rule alone is required).
     """
 
     name: str
@@ -46,6 +49,7 @@ class Mutation:
     rule: str
     description: str
     make: Callable
+    diagnosis: str = ""
 
 
 def _mirrored_phi(original):
@@ -181,6 +185,74 @@ REPRESENTATION_MUTATIONS = {m.name: m for m in (
 )}
 
 
+def _roughness_as_alpha(original):
+    # the engines' roughness R = sqrt(alpha) given where Mitsuba's alpha is expected
+    @functools.wraps(original)
+    def material_alpha(material):
+        return math.sqrt(original(material))
+
+    return material_alpha
+
+
+def _dfg_missing(original):
+    # no env-BRDF factor: A = 1 for every (mu, alpha)
+    @functools.wraps(original)
+    def default_dfg():
+        table = original()
+        return replace(table, scale=np.ones_like(table.scale), bias=np.zeros_like(table.bias), shadowing="none")
+
+    return default_dfg
+
+
+def _dfg_height_correlated(original):
+    # the DFG table of Filament / UE4 (height-correlated Smith G), not Mitsuba's separable G
+    @functools.wraps(original)
+    def default_dfg():
+        from ..materials.dfg import dfg_table
+
+        return dfg_table(shadowing="height-correlated")
+
+    return default_dfg
+
+
+def _phong_for_ggx(original):
+    # Phong's closed-form Lambda_l with the exponent matching the lobe, s = 2 / alpha^2 - 2
+    @functools.wraps(original)
+    def ggx_zonal_coefficients(alpha, l_max):
+        from ..materials.lobes import phong_zonal_coefficients
+
+        return phong_zonal_coefficients(2.0 / float(alpha) ** 2 - 2.0, l_max)
+
+    return ggx_zonal_coefficients
+
+
+def _normal_lookup(original):
+    # the filtered SH read at the normal n (t = 0) instead of the reflection vector r
+    @functools.wraps(original)
+    def lookup_directions(gbuffer, t):
+        return original(gbuffer, 0.0)
+
+    return lookup_directions
+
+
+# Issue 29: broken glossy shading; they fail the ``glossy`` rule, and its diagnosis names each
+GLOSSY_MUTATIONS = {m.name: m for m in (
+    Mutation("glossy-roughness-as-alpha", "harness.render.glossy_shading.material_alpha", "glossy",
+             "the engines' roughness passed where alpha is expected (alpha = sqrt(alpha_true))",
+             _roughness_as_alpha, "roughness-as-alpha"),
+    Mutation("glossy-dfg-missing", "harness.render.glossy_shading._default_dfg", "glossy",
+             "the DFG (env-BRDF) table missing: A = 1", _dfg_missing, "dfg-missing"),
+    Mutation("glossy-dfg-height-correlated", "harness.render.glossy_shading._default_dfg", "glossy",
+             "the DFG table made with the height-correlated Smith G, not Mitsuba's separable one",
+             _dfg_height_correlated, "dfg-height-correlated"),
+    Mutation("glossy-phong-lobe", "harness.materials.lobes.ggx_zonal_coefficients", "glossy",
+             "Phong's Lambda_l (s = 2/alpha^2 - 2) used for the GGX lobe", _phong_for_ggx, "phong-lobe"),
+    Mutation("glossy-normal-lookup", "harness.render.glossy_transfer.lookup_directions", "glossy",
+             "the glossy lobe looked up at the normal instead of the reflection vector", _normal_lookup,
+             "normal-lookup"),
+)}
+
+
 def _resolve(target: str):
     module_name, _, attribute = target.rpartition(".")
     return importlib.import_module(module_name), attribute
@@ -191,7 +263,7 @@ def applied(name: str):
     """Run the block with mutation ``name`` in place; the original is restored on exit."""
     from ..errors import UserError
 
-    known = {**MUTATIONS, **REPRESENTATION_MUTATIONS}
+    known = {**MUTATIONS, **REPRESENTATION_MUTATIONS, **GLOSSY_MUTATIONS}
     if name not in known:
         raise UserError(f"unknown mutation {name!r}; choose one of {', '.join(known)}")
     mutation = known[name]

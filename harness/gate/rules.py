@@ -22,6 +22,12 @@ each derivation):
     16) per (scene, envmap, degree) <= limit; *resolved* when the reference's
     stated accuracy is at most ``resolved_fraction`` of the error, otherwise
     ``unresolved`` and shown as the bound ``< x %``.
+``glossy``
+    SH glossy shading (``[glossy]``: convex scenes, GGX materials) against the
+    glossy reference per (scene, material, envmap, degree) <= limit, resolved as
+    ``exact``; a failure carries the diagnosis of :mod:`harness.gate.glossy`.
+    Each glossy reference is validated against Mitsuba (rule ``validation``)
+    with its stated accuracy allowed.
 ``noise_budget``
     A judged error ``e`` is *resolved* when the GT noise floor is at most
     ``fraction * e``; an accuracy (or byo) point within its limit but not
@@ -56,7 +62,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 PASS, FAIL, UNRESOLVED = "pass", "fail", "unresolved"
-RULES = ("validation", "accuracy", "exact", "noise_budget", "curve.monotone", "curve.mc_slope", "curve.sampler",
+RULES = ("validation", "accuracy", "exact", "glossy", "noise_budget", "curve.monotone", "curve.mc_slope", "curve.sampler",
          "regression", "byo", "representations")
 
 
@@ -116,7 +122,7 @@ def _fmt(x: float, digits: int = 4) -> str:
 
 def count_tests(config, measurements, baseline_metrics: int = 0) -> int:
     """Number of z-tests the rules will make (for the Sidak correction)."""
-    n = len(measurements.validation) + len(getattr(measurements, "exact", ()))
+    n = len(measurements.validation) + len(getattr(measurements, "exact", ())) + len(getattr(measurements, "glossy", ()))
     monotone = set(config.curves.monotone_scenes)
     for q in measurements.quadrature:
         if q.group.scene.label in monotone:

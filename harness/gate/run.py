@@ -92,6 +92,7 @@ def _measurement_doc(m: Measurements) -> dict:
         "validation": {p.group.label: p.error.to_dict() for p in m.validation},
         "quadrature": {p.group.label: {f"L{d}": e.to_dict() for d, e in p.errors.items()} for p in m.quadrature},
         "exact": {p.group.label: p.to_dict() for p in m.exact},
+        "glossy": {p.group.label: p.to_dict() for p in m.glossy},
         "monte_carlo": {f"{p.lighting}/{p.sampler}/N{p.n_samples}": p.to_dict() for p in m.monte_carlo},
         "external": {p.group.label: {"degree": p.degree, "coefficients": p.error.to_dict(),
                                      "exact_projection": p.exact.to_dict()} for p in m.external},
@@ -130,6 +131,12 @@ def _write_error_maps(result: GateResult, folder: Path) -> list[str]:
                 save(f"exact__{slug(p.group.label)}__L{d}", p.group, p.shaded[:, :, i])
         if ("validation", f"{p.group.label} reference") in failed:
             save(f"validation__{slug(p.group.label)}__reference", p.group, p.reference)
+    for p in m.glossy:
+        for i, d in enumerate(p.degrees):
+            if ("glossy", f"{p.group.label} L{d}") in failed:
+                save(f"glossy__{slug(p.group.label)}__L{d}", p.group, p.shaded[:, :, i])
+        if ("validation", f"{p.group.label} glossy reference") in failed:
+            save(f"validation__{slug(p.group.label)}__glossy_reference", p.group, p.reference)
     for p in m.external:
         if ("byo", f"{p.group.label} L{p.degree}") in failed:
             save(f"byo__{slug(p.group.label)}", p.group, p.image[p.group.mask])
@@ -190,8 +197,12 @@ def run_gate(config: GateConfig, *, output=None, baseline=None, update_baseline:
     k = rules.sidak_limit(config.false_alarm_rate, rules.count_tests(config, measurements, n_regression))
     checks = rules.validation_checks(measurements, k)
     if external is None:
+        from . import glossy
+
+        checks += glossy.validation_checks(measurements, k)
         checks += rules.accuracy_checks(config, measurements)
         checks += rules.exact_checks(config, measurements)
+        checks += glossy.glossy_checks(config, measurements)  # after the mutation: the diagnosis uses the library
         checks += representation_gate.checks(representation_points, representation_limits)
         checks += rules.monotone_checks(config, measurements, k)
         checks += rules.mc_slope_checks(config, measurements, k)
