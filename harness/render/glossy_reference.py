@@ -49,8 +49,9 @@ whole), each with one of two fixed rules (:func:`plan`):
 
 * **"map"** -- for lobes wide against a texel (a diffuse base; GGX from
   alpha ~0.4 on the bundled 1024 x 512 maps): the whole map as weighted
-  directions. Every bilinear cell between four samples is integrated by its
-  midpoint in (u, theta) (``L sin(theta) dtheta dphi``); the cells are merged
+  directions. Every bilinear cell between four samples is integrated by a
+  Gauss rule in (u, theta) (``L sin(theta) dtheta dphi``; its midpoint on
+  maps of 512 rows or more, :func:`cell_nodes`); the nodes are merged
   by a quadtree (:meth:`BrightPart.adaptive_points`) into blocks, each one
   point at the luminance-weighted mean direction carrying the block's RGB
   weight, so that the integral is ``sum_k weight_k f cos(d_k)``. A merged
@@ -95,13 +96,13 @@ the first rule against two refinements finer: GGX alpha 0.5 (map rule)
 grid does not resolve); roughplastic alpha 0.5 2.1e-4 to 4.9e-4, alpha 0.1
 4.3e-4 to 2.6e-3. The true error was 1.1 to 1.9 times the difference to the
 next refinement, and 3.7 times for courtyard's plastic at alpha 0.1: hence
-the factor 4. The white furnace (a constant map) agrees
-with :func:`harness.materials.dfg.directional_albedo` (Mitsuba's separable
-Smith G) to 4e-4 at alpha 0.5 and 3e-4 at alpha 0.1 after one refinement. A
-known first-order error: a block point straddling a sub-sample's horizon
-counts wholly above or below it, which is most of the map rule's error under
-a constant map (3.7e-4 at alpha 0.5, resolved by Mitsuba at 4096 spp on a
-32^2 sphere, z = 6).
+the factor 4. The white furnace (a constant 64-row map, 50 views) agrees with
+:func:`harness.materials.dfg.directional_albedo` (Mitsuba's separable Smith
+G) to 2.9e-4 at alpha 0.5 (map rule; 2e-5 two refinements finer) and 3e-4 at
+alpha 0.1 after one refinement. The map rule's error is that of its merged
+points, not of the map: under a constant map it is 4.4e-4 on a 32^2 sphere
+at alpha 0.5 (stated 1.1e-3), which Mitsuba resolves at 4096 spp (z = 7),
+where the lobe grid alone would have been exact to ~2e-5.
 
 Neither rule is the pixel's box-filter integral where the reflected image
 varies fast within a pixel (a mirror, a sun's highlight at low alpha): like
@@ -340,9 +341,11 @@ class BrightPart:
     def adaptive_points(self, width: float, tolerance: float, budget: int, q: int = 1):
         """Block points merged by a quadtree: coarse where the map is dim, fine where it is bright.
 
-        Blocks of 2^l x 2^l cells (l <= :data:`MAX_LEVEL`) carry an error
-        indicator ``E = P (2^l delta / width)^2`` (P the block's luminance
-        weight, delta the texel's angle, ``width`` the lobe's in radians): the
+        Blocks of 2^l x 2^l sub-cells (l <= :data:`MAX_LEVEL`; a sub-cell is
+        one of a cell's q x q Gauss nodes, the cell itself for q = 1) carry an
+        error indicator ``E = P (2^l delta / width)^2`` (P the block's
+        luminance weight, delta the sub-cell's angle, ``width`` the lobe's in
+        radians): the
         merged point's error is second order in the block's size against the
         lobe's. Blocks are split while their E exceeds a threshold E*, the
         largest with ``sum E <= tolerance sum P`` over the leaves, raised until
