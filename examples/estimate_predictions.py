@@ -30,8 +30,8 @@ for name, entry in manifest["maps"].items():
             continue
         for side in ("against_truth", "against_estimate"):
             d = diagnosis[side]
-            print(f"  {copy} {side}: {d['hypothesis']} {json.dumps(d['parameters'])} "
-                  f"given {d['given']:.3g} -> {d['residual']:.3g}")
+            print(f"  {copy} {side}: {d['hypothesis']}{' (partial)' if d['partial'] else ''} "
+                  f"{json.dumps(d['parameters'])} given {d['given']:.3g} -> {d['residual']:.3g}")
 print("sets (one parameter for all maps):")
 for copy, entry in manifest["sets"].items():
     for side in ("against_truth", "against_estimate"):

@@ -26,8 +26,9 @@ def add_parser(sub):
                    help="ours (JSON, default); three.js (SphericalHarmonics3.toArray()); babylon (SphericalHarmonics "
                         "FromArray triplets) or babylon:polynomial (SphericalPolynomial); filament (cmgen sh.txt, "
                         "--sh-shader form), filament:raw or filament:irradiance; unity (SphericalHarmonicsL2, "
-                        "27 floats) or unity:shader (unity_SHAr ... unity_SHC). Engine forms need --degree 2 "
-                        "(filament:raw any degree)")
+                        "27 floats) or unity:shader (unity_SHAr ... unity_SHC); pointar (PointAR's 27 channel-major "
+                        "numbers); skylibs (pyshtools cilm per channel). Engine forms need --degree 2 "
+                        "(filament:raw and skylibs any degree)")
     p.add_argument("-o", "--output", help="file to write (default: print to stdout)")
     p.add_argument("--plot-samples", metavar="FILE.png",
                    help="also draw the MC sample directions of every sampler at N = 100 and 1000 (seed --seed) "
