@@ -41,14 +41,14 @@ def test_every_case_of_the_issue_is_timed_with_its_baselines(results):
     ids = [c["id"] for c in results["cases"]]
     assert ids == [c.id for c in default_cases(scale=SCALE)]
     kinds = {c["kind"] for c in results["cases"]}
-    assert kinds == {"quadrature", "mc", "shade", "bruteforce", "reference"}
+    assert kinds == {"quadrature", "mc", "shade", "bruteforce", "reference", "score"}
     for case in results["cases"]:
         impl = case["implementations"]
         assert "ours" in impl
         expected = {"quadrature": {"numpy"} if case["params"].get("baselines", True) else set(),
                     "mc": {"numpy"}, "shade": {"numpy", "ours_numpy_io"},
                     "bruteforce": {"bruteforce", "ours_with_projection"},
-                    "reference": {"bruteforce", "ours_unchecked"}}[case["kind"]]
+                    "reference": {"bruteforce", "ours_unchecked"}, "score": set()}[case["kind"]]
         assert expected <= set(impl)
         for name, timing in impl.items():
             assert 1 <= timing["repeats"] == len(timing["seconds"]) <= 2
@@ -181,7 +181,7 @@ def test_targets_are_listed_and_scaled_runs_carry_none_of_the_timing_targets(res
 def test_full_size_cases_carry_the_issue_targets():
     targets = {c.id: c.target_s for c in default_cases() if c.target_s is not None}
     assert targets == {"quadrature/1024x512/L8": 0.010, "quadrature/4096x2048/L32": 1.0,
-                       "shade/1920x1080/L4": 0.006}
+                       "shade/1920x1080/L4": 0.006, "score/shbench/N400": 120.0}
 
 
 def test_results_reader_refuses_other_files_and_versions():

@@ -276,6 +276,10 @@ def default_cases(*, scale: float = 1.0, large: bool = False) -> list[Case]:
                       {"width": b, "height": b, "degree": 2, "envmap_height": H, "envmap_width": W}))
     cases.append(Case(f"reference/{b}x{b}/exact-vs-bruteforce", "reference",
                       {"width": b, "height": b, "envmap_height": H, "envmap_width": W}))
+    n_score = 400 if full else 20  # shbench score: SH predictions on three spheres (harness.scoring.bench)
+    cases.append(Case(f"score/shbench/N{n_score}", "score",
+                      {"n_predictions": n_score, "truth_size": None if full else [px(1024), px(512)]},
+                      600.0 * n_score / 2000 if full else None))
     return cases
 
 
@@ -443,8 +447,14 @@ def _reference_case(case: Case, sphericart: bool):
     return impl, floor, notes
 
 
+def _score_case(case: Case, sphericart: bool):
+    from ..scoring.bench import score_case
+
+    return score_case(case, sphericart)
+
+
 BUILDERS = {"quadrature": _quadrature_case, "mc": _mc_case, "shade": _shade_case, "bruteforce": _bruteforce_case,
-            "reference": _reference_case}
+            "reference": _reference_case, "score": _score_case}
 
 
 PAIRED_MIN_ROUNDS = 41  # a full run's paired rounds, where they fit in PAIRED_MIN_SECONDS
