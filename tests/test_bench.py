@@ -41,14 +41,16 @@ def test_every_case_of_the_issue_is_timed_with_its_baselines(results):
     ids = [c["id"] for c in results["cases"]]
     assert ids == [c.id for c in default_cases(scale=SCALE)]
     kinds = {c["kind"] for c in results["cases"]}
-    assert kinds == {"quadrature", "mc", "shade", "bruteforce", "reference", "score"}
+    assert kinds == {"quadrature", "mc", "shade", "bruteforce", "reference", "score", "glossy_shade",
+                     "glossy_reference"}
     for case in results["cases"]:
         impl = case["implementations"]
         assert "ours" in impl
         expected = {"quadrature": {"numpy"} if case["params"].get("baselines", True) else set(),
                     "mc": {"numpy"}, "shade": {"numpy", "ours_numpy_io"},
                     "bruteforce": {"bruteforce", "ours_with_projection"},
-                    "reference": {"bruteforce", "ours_unchecked"}, "score": set()}[case["kind"]]
+                    "reference": {"bruteforce", "ours_unchecked"}, "score": set(),
+                    "glossy_shade": {"diffuse"}, "glossy_reference": set()}[case["kind"]]
         assert expected <= set(impl)
         for name, timing in impl.items():
             assert 1 <= timing["repeats"] == len(timing["seconds"]) <= 2
@@ -181,7 +183,8 @@ def test_targets_are_listed_and_scaled_runs_carry_none_of_the_timing_targets(res
 def test_full_size_cases_carry_the_issue_targets():
     targets = {c.id: c.target_s for c in default_cases() if c.target_s is not None}
     assert targets == {"quadrature/1024x512/L8": 0.010, "quadrature/4096x2048/L32": 1.0,
-                       "shade/1920x1080/L4": 0.006, "score/shbench/N400": 120.0}
+                       "shade/1920x1080/L4": 0.006, "score/shbench/N400": 120.0,
+                       "glossy-reference/128x128/ggx-0.3": 2.0}
 
 
 def test_results_reader_refuses_other_files_and_versions():
@@ -283,3 +286,23 @@ def test_printed_targets_count_and_list_the_relative_and_missed_ones():
     assert "ratio 0.80 MISSED" in lines[1] and "4.0x its floor met" in lines[3]
     targets[0]["ratio_ci95"] = (0.75, 0.9)
     assert "ratio 0.80 (95% CI 0.75-0.90) MISSED" in _target_lines(targets)[1]
+
+
+def test_glossy_cases_pair_glossy_with_diffuse_shading_and_time_the_reference(results):
+    """Issue 29: glossy SH shading beside diffuse (paired, judged 'within 2x'), the glossy reference by itself."""
+    cases = {c["kind"]: c for c in results["cases"] if c["kind"].startswith("glossy")}
+    shade, reference = cases["glossy_shade"], cases["glossy_reference"]
+    assert shade["params"]["degree"] == 8 and shade["params"]["method"] == "zonal"
+    assert shade["implementations"]["ours"]["paired"] and shade["implementations"]["diffuse"]["paired"]
+    (target,) = [t for t in results["targets"] if t["case"] == shade["id"]]
+    assert target["ratio"] == pytest.approx(shade["ratios_to_ours"]["diffuse"])
+    assert target["met"] == (target["ratio"] >= 0.5) and "ratio_ci95" in target
+    assert reference["params"]["subpixel"] == 2 and "cold Python cache" in reference["notes"][0]
+
+
+def test_time_callable_keeps_its_least_repeats_past_the_budget():
+    from harness.bench.suite import time_callable
+
+    slow = time_callable(lambda: sum(range(20000)), repeats=5, budget_s=1e-9, min_repeats=3)
+    assert len(slow.seconds) == 3 and not slow.first_call_only
+    assert time_callable(lambda: None, repeats=5, budget_s=1e-9).first_call_only

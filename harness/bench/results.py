@@ -16,6 +16,8 @@ RATIO_TARGETS = (  # (baseline, target, least ratio baseline / ours, case kind o
     ("ducc0", "at or ahead of ducc0 (ducc0 / ours >= 1)", 1.0, None),
     ("sphericart", f">= {SHADE_AHEAD_OF_SPHERICART:g}x ahead of sphericart at its best", SHADE_AHEAD_OF_SPHERICART,
      "shade"),
+    # issue 29: glossy SH shading (1080p, L8) within 2x of diffuse shading at the same size and degree
+    ("diffuse", "within 2x of diffuse shading (diffuse / ours >= 0.5)", 0.5, "glossy_shade"),
 )
 
 
@@ -131,7 +133,7 @@ def _target_lines(targets: list[dict]) -> list[str]:
     for t in targets:
         if "target" not in t:
             continue
-        relative = any(word in t["target"] for word in ("ducc0", "sphericart", "floor"))
+        relative = any(word in t["target"] for word in ("ducc0", "sphericart", "floor", "diffuse"))
         if t["met"] and not relative:
             continue
         value = (f"{t['measured_over_floor']:.1f}x its floor" if "measured_over_floor" in t else

@@ -174,14 +174,16 @@ def peak_rss_bytes() -> int:
     return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
 
 
-def time_callable(fn, *, repeats: int, budget_s: float) -> Timing:
+def time_callable(fn, *, repeats: int, budget_s: float, min_repeats: int = 1) -> Timing:
+    """Warm-up call, then up to ``repeats`` timed calls within ``budget_s`` (at least ``min_repeats`` of them)."""
     gc.collect()
     t0 = time.perf_counter()
     fn()
     first = time.perf_counter() - t0
-    if first >= budget_s:
+    least = min(repeats, max(1, int(min_repeats)))
+    if first >= budget_s and least <= 1:
         return Timing([first], first, first_call_only=True)
-    n = max(1, min(repeats, int(budget_s / max(first, 1e-9))))
+    n = max(least, min(repeats, int(budget_s / max(first, 1e-9))))
     seconds = []
     enabled = gc.isenabled()
     gc.disable()
@@ -280,6 +282,9 @@ def default_cases(*, scale: float = 1.0, large: bool = False) -> list[Case]:
     cases.append(Case(f"score/shbench/N{n_score}", "score",
                       {"n_predictions": n_score, "truth_size": None if full else [px(1024), px(512)]},
                       600.0 * n_score / 2000 if full else None))
+    from .glossy import glossy_cases  # issue 29: glossy SH shading beside diffuse, and the glossy reference
+
+    cases += glossy_cases(px, full)
     return cases
 
 
@@ -457,6 +462,16 @@ BUILDERS = {"quadrature": _quadrature_case, "mc": _mc_case, "shade": _shade_case
             "reference": _reference_case, "score": _score_case}
 
 
+def _glossy_case(case: Case, sphericart: bool):
+    from . import glossy
+
+    return {"glossy_shade": glossy.glossy_shade_case, "glossy_reference": glossy.glossy_reference_case}[case.kind](
+        case, sphericart)
+
+
+BUILDERS.update(glossy_shade=_glossy_case, glossy_reference=_glossy_case)
+
+
 PAIRED_MIN_ROUNDS = 41  # a full run's paired rounds, where they fit in PAIRED_MIN_SECONDS
 PAIRED_MIN_SECONDS = 2.0
 
@@ -514,7 +529,7 @@ def time_paired(impl: dict, *, repeats: int, budget_s: float, min_rounds: int = 
     return {name: Timing(seconds[name], first[name], paired=True) for name in names}
 
 
-PAIRED_WITH_OURS = {"quadrature": ("ducc0",), "shade": ("numpy", "sphericart")}
+PAIRED_WITH_OURS = {"quadrature": ("ducc0",), "shade": ("numpy", "sphericart"), "glossy_shade": ("diffuse",)}
 """Per case kind, the baselines timed in paired rounds with ours: those whose ratio to ours a target judges.
 
 The quadrature's numpy and sphericart baselines are left out: a round with
@@ -546,7 +561,9 @@ def run_case(case: Case, *, repeats: int, budget_s: float, sphericart: bool, bas
     for name, fn in impl.items():
         if progress is not None:
             progress(f"{case.id}: {name}")
-        timings[name] = time_callable(fn, repeats=repeats, budget_s=budget_s)
+        # a case may ask for a few repeats beyond the full budget (a median, not one call); --quick keeps its budget
+        min_repeats = case.params.get("min_repeats", 1) if budget_s >= FULL_BUDGET_S else 1
+        timings[name] = time_callable(fn, repeats=repeats, budget_s=budget_s, min_repeats=min_repeats)
     del impl
     gc.collect()
     return CaseResult(case.id, case.kind, dict(case.params), timings, floor, case.target_s, notes, peak_rss_bytes())
