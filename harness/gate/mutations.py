@@ -5,7 +5,9 @@ dotted ``target``) with a version carrying one classic SH-lighting bug
 (DESIGN.md section 5), for the duration of a ``with applied(name):`` block,
 and names the rule that must catch it. The tests run the gate under every
 mutation and require exit status 1 with that rule failing; ``shbench gate
---mutate NAME`` (hidden) does the same by hand.
+--mutate NAME`` (hidden) does the same by hand. The glossy ones
+(:data:`GLOSSY_MUTATIONS`) also name the mistake the ``glossy`` rule's
+diagnosis (:mod:`harness.gate.glossy`) must report.
 
 The replaced functions are looked up on their modules at call time by the
 gate's measurements (:mod:`harness.gate.measure`), so the patch takes effect
