@@ -35,10 +35,9 @@ the code that computes them.
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import os
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -414,7 +413,3 @@ def cached_sphere_image(setup: SphereSetup, sphere, env) -> SphereImage:
     _cache().store_arrays(key, {"pixels": image.pixels}, {"inputs": inputs, "accuracy": image.accuracy,
                                                          "method": image.method, "seconds": image.seconds})
     return image
-
-
-def describe_setup(setup: SphereSetup) -> str:
-    return json.dumps(setup.fingerprint, sort_keys=True)
