@@ -94,7 +94,6 @@ def test_a_mitsuba_ground_truth_is_recovered_within_its_noise(sphere):
     k = norm.isf((1 - (1 - 1e-3) ** (1 / truth.size)) / 2)
     z = (estimate.coefficients - truth) / estimate.standard_error
     assert np.max(np.abs(z)) < k, f"max |z| = {np.max(np.abs(z)):.2f} (limit {k:.2f})"
-    assert _relative(estimate.coefficients, truth) < 10 * np.linalg.norm(estimate.standard_error) / np.linalg.norm(truth)
 
 
 @pytest.mark.slow

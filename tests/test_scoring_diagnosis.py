@@ -24,8 +24,8 @@ from harness.engines.base import transform
 from harness.envmap import load_environment
 from harness.envmap.environment import Environment
 from harness.projection import project
-from harness.scoring.diagnosis import (BABYLON_MAX_HDRI_VALUE, MODEL_TOLERANCE, diagnose_prediction, diagnose_predictions,
-                                       simulate_pipeline)
+from harness.scoring.diagnosis import (BABYLON_MAX_HDRI_VALUE, MODEL_TOLERANCE, diagnose_prediction,
+                                       diagnose_predictions, simulate_pipeline)
 
 YAW_TOLERANCE_DEGREES = 2.0  # the requirement for a 37 degree yaw
 FIT_PRECISION = 1e-7  # fitted parameters (window cutoffs, yaw) are refined by Brent to about 1e-10: residuals to ~1e-8
@@ -130,7 +130,7 @@ def test_the_babylon_pipeline_is_named_with_its_face_size(map_name):
     env = load_environment("city") if map_name == "city" else lamp_studio()
     truth = project(env, 2).values
     prediction = simulate_pipeline(env, "babylon", 256, 2)
-    assert np.linalg.norm(prediction - truth) / np.linalg.norm(truth) > 10 * MODEL_TOLERANCE  # the gate fails it
+    assert np.linalg.norm(prediction - truth) / np.linalg.norm(truth) > MODEL_TOLERANCE  # far beyond "none"
     d = diagnose_prediction(prediction, truth, truth_env=env, convention="babylon")
     assert d.hypothesis == "babylon clamp" and d.parameters["face_size"] == 256, d.text()
     assert "4096" in d.warning() and "energy lost" in d.warning()

@@ -242,7 +242,8 @@ def _noise_level(noise, truth) -> float:
     sigma = np.asarray(noise, dtype=np.float64)
     if sigma.ndim == 0:
         if not np.isfinite(sigma) or sigma < 0:
-            raise ValueError(f"noise must be a finite relative level >= 0 or per-coefficient sigma (K, C), got {noise!r}")
+            raise ValueError(f"noise must be a finite relative level >= 0 or per-coefficient sigma (K, C), "
+                             f"got {noise!r}")
         return float(sigma)
     sigma = np.broadcast_to(sigma, truth.shape)
     return float(np.sqrt(np.sum(sigma ** 2)) / np.linalg.norm(truth))
@@ -551,9 +552,9 @@ def simulate_pipeline(env, engine: str, size: int, degree: int, *, clamp: float 
     engine : {"babylon", "three.js", "cmgen"}
         ``babylon``: ``PanoramaToCubeMapTools`` (one nearest texel per cube texel, sampled at the
         texel corners) then ``ConvertCubeMapToSphericalPolynomial`` (texels clamped at ``clamp``,
-        default 4096 per channel; exact texel solid angles rescaled to 4 pi), ported line by line. ``three.js``: the bilinear radiance at
-        each cube-texel centre, ``LightProbeGenerator.fromCubeTexture``'s weights ``4 / |t|^3``
-        normalised to 4 pi (the faces as a GPU renders them, modelled by Mitsuba's bilinear lookup).
+        default 4096 per channel; exact texel solid angles rescaled to 4 pi), ported line by line.
+        ``three.js``: the bilinear radiance at each cube-texel centre,
+        ``LightProbeGenerator.fromCubeTexture``'s weights ``4 / |t|^3`` normalised to 4 pi (the faces as a GPU renders them, modelled by Mitsuba's bilinear lookup).
         ``cmgen``: one pixel-centred nearest sample per cube texel, exact solid angles (a model of
         ``equirectangularToCubemap``, not a port).
     size : int
@@ -567,7 +568,7 @@ def simulate_pipeline(env, engine: str, size: int, degree: int, *, clamp: float 
     -------
     ndarray ((degree+1)^2, 3) float64, our convention (the engine's own frame and constants undone).
     """
-    key = (id(env.bitmap), env.to_world.tobytes(), engine, size, degree, clamp)
+    key = (env.content_hash(), engine, size, degree, clamp)  # by content: an id may be reused after a free
     if key in _SIMULATIONS:
         return _SIMULATIONS[key]
     if engine == "babylon":
@@ -598,7 +599,7 @@ def _exact(env, degree):
     """Our exact projection of ``env`` (cached beside the simulations)."""
     from ..projection import project
 
-    key = (id(env.bitmap), env.to_world.tobytes(), "exact", degree)
+    key = (env.content_hash(), "exact", degree)
     if key not in _SIMULATIONS:
         _SIMULATIONS[key] = project(env, degree).values
     return _SIMULATIONS[key]
