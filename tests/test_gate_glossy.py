@@ -134,3 +134,12 @@ def test_default_gate_catches_every_glossy_mutation(variant, tmp_path, name):
     assert result.exit_code == 1 and "glossy" in result.failed_rules(), result.table()
     failed = [c for c in result.checks if c.rule == "glossy" and c.status == FAIL]
     assert failed and all(f"looks like {MISTAKES[mutation.diagnosis]} (" in c.detail for c in failed)
+
+
+def test_the_cli_prints_the_glossy_diagnosis(tiny, tmp_path, capsys):
+    from harness.cli import main
+
+    assert main(["gate", "--config", str(tiny), "-o", str(tmp_path), "--quiet", "--brief",
+                 "--mutate", "glossy-phong-lobe"]) == 1
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("glossy diagnosis: ")]
+    assert len(lines) == 1 and f"looks like {MISTAKES['phong-lobe']}" in lines[0]

@@ -62,8 +62,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 PASS, FAIL, UNRESOLVED = "pass", "fail", "unresolved"
-RULES = ("validation", "accuracy", "exact", "glossy", "noise_budget", "curve.monotone", "curve.mc_slope", "curve.sampler",
-         "regression", "byo", "representations")
+RULES = ("validation", "accuracy", "exact", "glossy", "noise_budget", "curve.monotone", "curve.mc_slope",
+         "curve.sampler", "regression", "byo", "representations")
 
 
 @dataclass(frozen=True)
@@ -122,7 +122,8 @@ def _fmt(x: float, digits: int = 4) -> str:
 
 def count_tests(config, measurements, baseline_metrics: int = 0) -> int:
     """Number of z-tests the rules will make (for the Sidak correction)."""
-    n = len(measurements.validation) + len(getattr(measurements, "exact", ())) + len(getattr(measurements, "glossy", ()))
+    n = len(measurements.validation) + len(getattr(measurements, "exact", ()))
+    n += len(getattr(measurements, "glossy", ()))
     monotone = set(config.curves.monotone_scenes)
     for q in measurements.quadrature:
         if q.group.scene.label in monotone:
