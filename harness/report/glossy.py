@@ -566,7 +566,7 @@ def decomposition_figure(rows) -> bytes | None:
             bands.append(list(zip(ds, [min(v for v, _ in by_d[d]) for d in ds]))
                          + list(zip(ds[::-1], [max(v for v, _ in by_d[d]) for d in ds[::-1]])))
             band_colors.append(color)
-            ax.plot(ds, med, style, color=color, ms=2.5, lw=1.1, label=label if k == 0 else None)
+            ax.plot(ds, med, style, color=color, ms=2.5, lw=1.1, label=label)
             bounds = [(d, max(v for v, ok in by_d[d] if not ok)) for d in ds if any(not ok for _, ok in by_d[d])]
             if bounds:
                 ax.plot(*zip(*bounds), "v", mfc="none", mec=color, ms=5, ls="none")
@@ -578,7 +578,7 @@ def decomposition_figure(rows) -> bytes | None:
             color, style, label = styles["split"]
             values = [v for v, _ in splits]
             ax.axhspan(min(values), max(values), color=color, alpha=0.08, lw=0)
-            ax.axhline(float(np.median(values)), color=color, ls=":", lw=1.1, label=label if k == 0 else None)
+            ax.axhline(float(np.median(values)), color=color, ls=":", lw=1.1, label=label)
             bounds = [v for v, ok in splits if not ok]
             if bounds:
                 ax.plot([max(_swept(rows))], [max(bounds)], "v", mfc="none", mec=color, ms=5, ls="none")
