@@ -53,3 +53,34 @@ def test_constant_light_gives_the_dfg_albedo(variant, gbuffer):
     mu = np.einsum("msi,msi->ms", gbuffer.normals, gbuffer.outgoing_directions())
     expected = dfg_table().albedo(mu, 0.3).mean(axis=1)
     np.testing.assert_allclose(shaded, expected[:, None] * np.ones(3), rtol=1e-5)
+
+
+@pytest.mark.parametrize("material", ["ggx:0.05", "ggx:0.3", "ggx:0.7", "plastic:0.2", "mirror"])
+def test_sh_exact_transfer_is_the_reference_of_sh_lighting(variant, material):
+    """T @ c equals the glossy reference integrating the SH lighting itself (another rule, per coefficient
+    set), to the accuracy sh_exact_rule states; and a textured plastic base follows the G-buffer's albedo."""
+    from harness.envmap import load_environment
+    from harness.materials import parse_material
+    from harness.projection import project
+    from harness.render import glossy_reference as ref
+    from harness.render.glossy_transfer import sh_exact_transfer
+
+    spec = load_scene("pokeball").with_resolution(16).with_material(material)
+    assets = build_assets(spec)
+    gb = build_gbuffer(assets, subpixel=2)
+    eye = ref.camera_origin(assets)
+    c = project(load_environment("city"), 8).values
+    bsdf = parse_material(material).mitsuba_bsdf(assets.albedo.mitsuba_dict())
+    mine = sh_exact_transfer(gb, bsdf, 8, eye=eye).shade(c).astype(np.float64)
+    normals, wo = gb.normals.reshape(-1, 3), ref.view_directions(gb, eye).reshape(-1, 3)
+    if material.startswith("plastic"):  # the reference's points have no texture coordinates: mix by albedo
+        black = ref.glossy_radiance(parse_material(material).mitsuba_bsdf((0, 0, 0)), ref.SHRadiance(c), normals, wo,
+                                    grid=64)
+        white = ref.glossy_radiance(parse_material(material).mitsuba_bsdf((1, 1, 1)), ref.SHRadiance(c), normals, wo,
+                                    grid=64)
+        theirs = black + gb.albedo.reshape(-1, 3) * (white - black)
+    else:
+        theirs = ref.glossy_radiance(bsdf, ref.SHRadiance(c), normals, wo, grid=64)
+    theirs = theirs.reshape(gb.n_covered, gb.samples_per_pixel, 3).mean(axis=1)
+    error = np.sqrt(((mine - theirs) ** 2).mean()) / np.sqrt((theirs ** 2).mean())
+    assert error < 1e-3, error

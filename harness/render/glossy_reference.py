@@ -660,6 +660,53 @@ class Lobe:
         return "diffuse" if self.alpha is None else f"alpha{self.alpha:g}"
 
 
+def lobe_grid(lobe: Lobe, grid: int, *, lobe_rule: bool = True):
+    """(weight, n_points): the ``grid`` x ``grid`` product rule of one BSDF component (:func:`_lobe_sum`).
+
+    ``weight(bsdf, ctx, si, k)`` gives grid point k's (wi in the local frame, f cos times the rule's
+    weight over the density) at the sub-samples of ``si``. ``lobe_rule`` False integrates a glossy
+    component on the hemisphere rule (x = cos theta_i) instead of its half-vector warp.
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    m = backend.array_types()
+    glossy = lobe.alpha is not None and lobe_rule
+    alpha2 = float(lobe.alpha) ** 2 if glossy else 0.0
+    table = _grid_table(m, grid, glossy)
+    inv_pi_alpha2 = 1.0 / (math.pi * alpha2) if glossy else 0.0
+
+    def weight(bsdf, ctx, si, k):
+        wo_l = si.wi
+        front = wo_l.z > 0
+        sin_p, cos_p, x, w = dr.gather(m.Array4f, table, k)
+        if glossy:
+            t_max = _horizon_cdf(wo_l, cos_p, sin_p, alpha2, lobe.ggx)
+            t = x * t_max  # x holds r(x) here, w the rule's weight times r'(x)
+            tan2 = alpha2 * (t * dr.rcp(1.0 - t) if lobe.ggx else -dr.log(1.0 - t))
+            cos_t = dr.rsqrt(1.0 + tan2)
+            sin_t = dr.safe_sqrt(1.0 - cos_t * cos_t)
+            h = mi.Vector3f(sin_t * cos_p, sin_t * sin_p, cos_t)
+            wi = mi.reflect(wo_l, h)
+            dot_h = dr.dot(wi, h)
+            # D(h) cos(theta_h) from t: GGX (1 - t)^2 / (pi alpha^2 cos^3), Beckmann (1 - t) / (pi alpha^2 cos^3)
+            one_t = 1.0 - t
+            d_cos = (one_t * one_t if lobe.ggx else one_t) * inv_pi_alpha2 * dr.rcp(cos_t * cos_t * cos_t)
+            # solid angle per unit (s, x): 4 (wi . h) t_max r'(x) / (D(h) cos(theta_h))
+            jacobian = 4.0 * dot_h * t_max * dr.rcp(d_cos)
+            ok = front & (wi.z > 0) & (dot_h > 0) & (t_max > 0)
+        else:
+            st = dr.safe_sqrt(1.0 - x * x)
+            wi = mi.Vector3f(st * cos_p, st * sin_p, x)
+            jacobian = m.Float(2.0 * math.pi)
+            ok = front & (x > 0)
+        value = bsdf.eval(ctx, si, wi)
+        scale = dr.select(ok & dr.isfinite(jacobian), w * jacobian, 0.0)
+        return wi, mi.Vector3f(value.x * scale, value.y * scale, value.z * scale)
+
+    return weight, grid * grid
+
+
 def _lobe_sum(bsdf, lobe: Lobe, radiance, points, normals: np.ndarray, wo: np.ndarray, grid: int) -> np.ndarray:
     """One component's I (N, 3) float64 at sub-samples with world normals and view directions (N, 3).
 
@@ -684,39 +731,10 @@ def _lobe_sum(bsdf, lobe: Lobe, radiance, points, normals: np.ndarray, wo: np.nd
     front = wo_l.z > 0
     acc = dr.zeros(mi.Vector3f, count)
     if radiance is not None:
-        n_points = grid * grid
-        glossy = lobe.alpha is not None
-        alpha2 = float(lobe.alpha) ** 2 if glossy else 0.0
-
-        table = _grid_table(m, grid, glossy)
-        inv_pi_alpha2 = 1.0 / (math.pi * alpha2) if glossy else 0.0
+        rule_weight, n_points = lobe_grid(lobe, grid)
 
         def grid_weight(k):
-            """(wi in the local frame, f cos times the rule's weight over the density) of grid point k."""
-            sin_p, cos_p, x, w = dr.gather(m.Array4f, table, k)
-            if glossy:
-                t_max = _horizon_cdf(wo_l, cos_p, sin_p, alpha2, lobe.ggx)
-                t = x * t_max  # x holds r(x) here, w the rule's weight times r'(x)
-                tan2 = alpha2 * (t * dr.rcp(1.0 - t) if lobe.ggx else -dr.log(1.0 - t))
-                cos_t = dr.rsqrt(1.0 + tan2)
-                sin_t = dr.safe_sqrt(1.0 - cos_t * cos_t)
-                h = mi.Vector3f(sin_t * cos_p, sin_t * sin_p, cos_t)
-                wi = mi.reflect(wo_l, h)
-                dot_h = dr.dot(wi, h)
-                # D(h) cos(theta_h) from t: GGX (1 - t)^2 / (pi alpha^2 cos^3), Beckmann (1 - t) / (pi alpha^2 cos^3)
-                one_t = 1.0 - t
-                d_cos = (one_t * one_t if lobe.ggx else one_t) * inv_pi_alpha2 * dr.rcp(cos_t * cos_t * cos_t)
-                # solid angle per unit (s, x): 4 (wi . h) t_max r'(x) / (D(h) cos(theta_h))
-                jacobian = 4.0 * dot_h * t_max * dr.rcp(d_cos)
-                ok = front & (wi.z > 0) & (dot_h > 0) & (t_max > 0)
-            else:
-                st = dr.safe_sqrt(1.0 - x * x)
-                wi = mi.Vector3f(st * cos_p, st * sin_p, x)
-                jacobian = m.Float(2.0 * math.pi)
-                ok = front & (x > 0)
-            value = bsdf.eval(ctx, si, wi)
-            scale = dr.select(ok & dr.isfinite(jacobian), w * jacobian, 0.0)
-            return wi, mi.Vector3f(value.x * scale, value.y * scale, value.z * scale)
+            return rule_weight(bsdf, ctx, si, k)
 
         if hasattr(radiance, "eval_dr"):
             def grid_body(k, acc):

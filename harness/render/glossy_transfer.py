@@ -21,8 +21,6 @@ set (a fused Dr.Jit kernel each), which is the independent check of this one.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..conventions import n_coefficients
@@ -112,12 +110,12 @@ def sh_exact_rule(alpha: float | None, degree: int) -> tuple[bool, int]:
 
 def _lobe_transfer(bsdf, lobe, normals: np.ndarray, wo: np.ndarray, grid: int, degree: int,
                    channels: int, *, lobe_rule: bool = True) -> np.ndarray:
-    """``int Y_k(w) f(w, wo) (n . w) dw`` (N, channels, K) for one BSDF component, on the reference's lobe rule.
+    """``int Y_k(w) f(w, wo) (n . w) dw`` (N, channels, K) for one BSDF component, on the reference's rule.
 
-    The same product rule as :func:`harness.render.glossy_reference._lobe_sum`
-    (midpoint in the azimuth, Gauss-Legendre in the lobe's CDF with the horizon
-    cut), with the radiance replaced by every basis function at once: one
-    Dr.Jit kernel per grid point, the point index opaque, so it compiles once.
+    The product rule of :func:`harness.render.glossy_reference.lobe_grid` (its
+    half-vector warp, or the hemisphere with ``lobe_rule`` False), with the
+    radiance replaced by every basis function at once: one symbolic Dr.Jit loop
+    over the grid points with a sum per basis function and channel.
     """
     import drjit as dr
     import mitsuba as mi
@@ -132,45 +130,22 @@ def _lobe_transfer(bsdf, lobe, normals: np.ndarray, wo: np.ndarray, grid: int, d
     ctx = mi.BSDFContext()
     if lobe.component is not None:
         ctx.component = int(lobe.component)
-    wo_l = si.wi
-    front = wo_l.z > 0
-    nodes = ref._gauss_table(m, grid)
-    glossy = lobe.alpha is not None and lobe_rule
-    if glossy:
-        alpha2 = float(lobe.alpha) ** 2
-        distr = mi.MicrofacetDistribution(mi.MicrofacetType.GGX if lobe.ggx else mi.MicrofacetType.Beckmann,
-                                          float(lobe.alpha), False)
+    rule_weight, n_points = ref.lobe_grid(lobe, grid, lobe_rule=lobe_rule)
     k_total = n_coefficients(degree)
 
     def body(k, acc):
-        s_, x, w = ref._grid_point(m, k, grid, nodes)
-        sin_p, cos_p = dr.sincos(2.0 * math.pi * s_)
-        if glossy:
-            t_max = ref._horizon_cdf(wo_l, cos_p, sin_p, alpha2, lobe.ggx)
-            r = ref._stretch(x)
-            h = ref._half_vector(sin_p, cos_p, r * t_max, alpha2, lobe.ggx)
-            wi = mi.reflect(wo_l, h)
-            dot_h = dr.dot(wi, h)
-            jacobian = 4.0 * dot_h * t_max * ref._stretch_derivative(x) * dr.rcp(distr.eval(h) * h.z)
-            ok = front & (wi.z > 0) & (dot_h > 0) & (t_max > 0)
-        else:
-            st = dr.safe_sqrt(1.0 - x * x)
-            wi = mi.Vector3f(st * cos_p, st * sin_p, x)
-            jacobian = m.Float(2.0 * math.pi)
-            ok = front & (x > 0)
-        value = bsdf.eval(ctx, si, wi)
-        scale = dr.select(ok & dr.isfinite(jacobian), w * (1.0 / grid) * jacobian, 0.0)
+        wi, weight = rule_weight(bsdf, ctx, si, k)
         basis = sh_basis_dr(frame.to_world(wi), degree)
-        weights = [value.x * scale, value.y * scale, value.z * scale][:channels]
+        weights = [weight.x, weight.y, weight.z][:channels]
         return k + 1, [dr.fma(weights[c], b, a) for c in range(channels)
                        for a, b in zip(acc[c * k_total:(c + 1) * k_total], basis)]
 
     start = [dr.zeros(m.Float, count) for _ in range(channels * k_total)]
-    _, acc = dr.while_loop((dr.zeros(m.UInt32, count), start), lambda k, acc: k < grid * grid, body)
+    _, acc = dr.while_loop((dr.zeros(m.UInt32, count), start), lambda k, acc: k < n_points, body)
     dr.eval(acc)
-    acc = [acc[c * k_total:(c + 1) * k_total] for c in range(channels)]
     dr.sync_thread()
-    return np.stack([np.stack([np.asarray(a, dtype=np.float64) for a in row], axis=-1) for row in acc], axis=1)
+    return np.stack([np.stack([np.asarray(a, dtype=np.float64) for a in acc[c * k_total:(c + 1) * k_total]], axis=-1)
+                     for c in range(channels)], axis=1)
 
 
 def _mirror_transfer(bsdf, normals: np.ndarray, wo: np.ndarray, degree: int, channels: int) -> np.ndarray:
