@@ -214,3 +214,33 @@ def test_image_grid_links_the_sweep_files_and_uses_a_kept_gt_exr(tmp_path):
     write_linear_exr(images / "sphere__a__gt-ggx-0.3.exr", np.full((16, 16, 3), 0.5, np.float32), half=False)
     page = section(_table_data(), {"groups": {}}, images)
     assert page.count("<canvas class=\"hdr\"") == 1 and "exposure-slider" in page and "SHBENCH_HDR" in page
+
+
+def _with_donut():
+    """The table plus ggx:0.3 on a non-convex "donut" judged by Mitsuba on two maps (errors 0.5 / 0.4 at 8)."""
+    rows = _table()
+    for env, top in (("a", 0.5), ("b", 0.4)):
+        donut = [dict(r, scene="donut", reference="mitsuba") for r in
+                 _curve("ggx:0.3", env, "sh-exact-brdf", {0: 0.9, 2: 0.7, 8: top})]
+        rows += donut
+    return rows
+
+
+def test_a_second_scene_gets_its_own_every_map_row_and_stays_out_of_the_finding():
+    _, table = degrees_needed_table(_with_donut())
+    every = {(line[0], line[1]): line for line in table if line[2] == "every map"}
+    assert set(every) == {("ggx:0.3", "sphere"), ("ggx:0.3", "donut")}
+    assert format_cell(every[("ggx:0.3", "sphere")][4]) == "3–4"  # the sphere's 5 % as before, not the donut's
+    assert format_cell(every[("ggx:0.3", "donut")][4]) == "> 8"
+    f = glossy_finding(_with_donut())
+    assert f.numbers["scene"] == "sphere" and f.numbers["maps"] == 2 and "0.80–1.20 %" in f.text
+
+
+def test_figures_draw_one_or_two_scenes():
+    from harness.report.glossy import decomposition_figure, error_vs_degree_figure
+
+    for rows in (_table(), _with_donut()):
+        for figure in (error_vs_degree_figure, decomposition_figure):
+            png = figure(rows)
+            assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert error_vs_degree_figure([]) is None and decomposition_figure([]) is None

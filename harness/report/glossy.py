@@ -234,8 +234,9 @@ def degrees_needed_table(rows, thresholds=THRESHOLDS) -> tuple[list[str], list[l
 
     Columns: material, scene, envmap, then :func:`degree_needed` of ``sh-exact-brdf`` per threshold, the
     best zonal method (:func:`best_zonal_method`) and its degree needed per threshold, and the split-sum
-    error (one number a group: it has no degree). After each material's envmaps, an ``every map`` row
-    gives the degree at which all of them are within (``> L`` if one is not) and the split-sum range.
+    error (one number a group: it has no degree). After the envmaps of each material and scene, an
+    ``every map`` row gives the degree at which all of them are within (``> L`` if one is not) and the
+    split-sum range.
     Cells: :class:`DegreeNeeded`, :class:`~harness.report.summary.ErrorCell`, text or None (``–``).
     """
     curves = _curves(rows)
@@ -243,13 +244,13 @@ def degrees_needed_table(rows, thresholds=THRESHOLDS) -> tuple[list[str], list[l
     header = (["material", "scene", "envmap"] + [f"{EXACT} {p}" for p in pct] + ["best zonal"]
               + [f"zonal {p}" for p in pct] + ["split-sum error"])
     table = []
-    by_material = {}
+    by_pair = {}  # (material, scene) -> its envmaps: "every map" pools the maps of one scene
     for material, scene, envmap in _groups(rows):
-        by_material.setdefault(material, []).append((scene, envmap))
-    for material, places in by_material.items():
+        by_pair.setdefault((material, scene), []).append(envmap)
+    for (material, scene), envmaps in by_pair.items():
         best = best_zonal_method(rows, material)
         lines = []
-        for scene, envmap in places:
+        for envmap in envmaps:
             exact = curves.get((material, scene, envmap, EXACT), {})
             zonal = curves.get((material, scene, envmap, best), {}) if best else {}
             split = curves.get((material, scene, envmap, SPLIT_SUM), {}).get(None)
@@ -262,7 +263,7 @@ def degrees_needed_table(rows, thresholds=THRESHOLDS) -> tuple[list[str], list[l
                          + [error_cell(split)])
         table += lines
         if len(lines) > 1:
-            every = ([material, "", "every map"]
+            every = ([material, scene, "every map"]
                      + [_worst([ln[3 + k] for ln in lines]) for k in range(len(thresholds))] + [best]
                      + [_worst([ln[4 + len(thresholds) + k] for ln in lines]) for k in range(len(thresholds))]
                      + [_span_text(ln[-1] for ln in lines)])
@@ -353,8 +354,9 @@ def reference_z_table(groups: dict) -> tuple[list[str], list[list]]:
 def glossy_finding(rows, *, alpha: float = FOCUS_ALPHA, degree: int = FOCUS_DEGREE):
     """The findings sentence of the glossy part (a :class:`~harness.report.findings.Finding`), or None.
 
-    At the GGX lobe whose α is nearest ``alpha`` (ties: the smaller) and the degree ``degree`` (else the
-    largest swept degree below it, else the smallest swept): the range over its groups' envmaps of the
+    At the GGX lobe whose α is nearest ``alpha`` (ties: the smaller), on one of its scenes (the one the
+    exact reference judged most, i.e. a convex one, else the one of most rows), and the degree ``degree``
+    (else the largest swept degree below it, else the smallest swept): the range over the envmaps of the
     ``sh-exact-brdf`` error and of the best zonal method's (:func:`best_zonal_method`), the split-sum
     range, and the degree from which ``sh-exact-brdf`` is within :data:`FOCUS_THRESHOLD` on every map
     (:func:`degree_needed`).
@@ -367,7 +369,12 @@ def glossy_finding(rows, *, alpha: float = FOCUS_ALPHA, degree: int = FOCUS_DEGR
     if not lobes:
         return None
     material = min(lobes, key=lambda m: (abs(material_alpha(m) - alpha), material_alpha(m)))
-    curves = {k: c for k, c in _curves(rows).items() if k[0] == material}
+    mine = [r for r in rows if r["material"] == material]
+    scenes = list(dict.fromkeys(r["scene"] for r in mine))
+    # one scene: the one judged by the exact reference on most rows (a convex one), then the one of most rows
+    scene = max(scenes, key=lambda sc: (sum(r["scene"] == sc and r.get("reference") == "exact" for r in mine),
+                                        sum(r["scene"] == sc for r in mine), -scenes.index(sc)))
+    curves = {k: c for k, c in _curves(rows).items() if k[0] == material and k[1] == scene}
     exact = {k[1:3]: c for k, c in curves.items() if k[3] == EXACT}
     if not exact:
         return None
@@ -383,13 +390,13 @@ def glossy_finding(rows, *, alpha: float = FOCUS_ALPHA, degree: int = FOCUS_DEGR
         cells = [c for c in cells if c is not None]
         return _span(cells) if cells else (None, None)
 
-    scenes = sorted({k[0] for k in exact})
     n_maps = len(exact)
     exact_text, exact_n = span(EXACT)
-    text = (f"Glossy: on a GGX {_names(scenes)} of α = {material_alpha(material):g} ({n_maps} map"
+    text = (f"Glossy: on a GGX {scene} of α = {material_alpha(material):g} ({n_maps} map"
             f"{'' if n_maps == 1 else 's'}), degree {at}'s error is {exact_text} with the exact BRDF "
             f"({EXACT}, the truncation error alone)")
-    numbers = {"material": material, "degree": at, "maps": n_maps, "exact": exact_n, "best_zonal": best}
+    numbers = {"material": material, "scene": scene, "degree": at, "maps": n_maps, "exact": exact_n,
+               "best_zonal": best}
     if best:
         zonal_text, zonal_n = span(best)
         if zonal_text:
@@ -409,11 +416,6 @@ def glossy_finding(rows, *, alpha: float = FOCUS_ALPHA, degree: int = FOCUS_DEGR
     return Finding("glossy", text + ".", numbers)
 
 
-def _names(items) -> str:
-    items = list(items)
-    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
-
-
 # ------------------------------------------------------------------ figures
 def _lobe_curves(rows):
     """The single-lobe materials in α order and their colours (viridis, mirror darkest)."""
@@ -427,6 +429,8 @@ def _lobe_curves(rows):
 def error_vs_degree_figure(rows) -> bytes | None:
     """Error vs SH degree per envmap (columns), one curve per α: ``sh-exact-brdf`` (top), best zonal (bottom).
 
+    Solid: the scene with the most single-lobe materials (the sphere); dashed: the lobes of other scenes.
+
     Filled markers where resolved, open ``v`` at the 95 % upper bound where not (:func:`harness.report.plots._curve`);
     dotted levels: each α's split-sum error (an open ``v`` at the right edge when that is a bound).
     """
@@ -435,27 +439,33 @@ def error_vs_degree_figure(rows) -> bytes | None:
     rows = _rows(rows)
     lobes, colors = _lobe_curves(rows)
     curves = _curves(rows)
-    places = list(dict.fromkeys((s, e) for m, s, e in _groups(rows) if m in lobes))
-    if not lobes or not places:
+    pairs = list(dict.fromkeys((m, s) for m, s, e in _groups(rows) if m in lobes))
+    envmaps = list(dict.fromkeys(e for m, s, e in _groups(rows) if m in lobes))
+    if not pairs:
         return None
+    counts = {}
+    for _, scene in pairs:
+        counts[scene] = counts.get(scene, 0) + 1
+    main = max(counts, key=counts.get)  # the scene of most lobes (the sphere): solid; the others dashed
     best = {m: best_zonal_method(rows, m) for m in lobes}
     plt = _plt()
-    n = len(places)
+    n = len(envmaps)
     fig, axes = plt.subplots(2, n, figsize=(2.9 * n + LEGEND_INCHES + 0.6, 5.6), squeeze=False, sharey=True)
     top = max(_swept(rows))
     any_bound = False
-    for j, (scene, envmap) in enumerate(places):
+    for j, envmap in enumerate(envmaps):
         for i, which in enumerate((EXACT, "zonal")):
             ax = axes[i, j]
             levels = []
-            for material in lobes:
+            for material, scene in pairs:
                 method = EXACT if which == EXACT else best[material]
                 curve = curves.get((material, scene, envmap, method), {})
                 points = [dict(r, degree=d) for d, r in curve.items() if d is not None]
-                label = _label(material) + ("" if which == EXACT or not method else f" ({method})")
+                label = (_label(material) + ("" if scene == main else f", {scene}")
+                         + ("" if which == EXACT or not method else f" ({method})"))
                 if points:
-                    _curve(ax, points, "degree", "rel_rmse_debiased", "o-", color=colors[material], ms=2.5,
-                           lw=1.1, label=label if j == 0 else None)
+                    _curve(ax, points, "degree", "rel_rmse_debiased", "o-" if scene == main else "s--",
+                           color=colors[material], ms=2.5, lw=1.1, label=label)
                     any_bound |= any(r.get("resolved", True) is False for r in points)
                 split = curves.get((material, scene, envmap, SPLIT_SUM), {}).get(None)
                 cell = _shown(error_cell(split))
@@ -465,7 +475,7 @@ def error_vs_degree_figure(rows) -> bytes | None:
                         ax.plot([top], [cell], "v", mfc="none", mec=colors[material], ms=5, ls="none")
                         any_bound = True
             _add_levels(ax, levels)
-            title = f"{envmap} ({scene})" if i == 0 else ""
+            title = envmap if i == 0 else ""
             _degree_axis(ax, title, f"{EXACT if which == EXACT else 'best zonal'}\nrel_rmse_debiased"
                          if j == 0 else "")
             if i == 0:
@@ -475,10 +485,12 @@ def error_vs_degree_figure(rows) -> bytes | None:
     if any_bound:
         axes[0, -1].plot([], [], "v", mfc="none", mec="k", ls="none", label="unresolved: 95 % upper bound")
     for i in range(2):  # one legend a row, right of its last panel: the zonal row names each α's method
-        handles, labels = axes[i, 0].get_legend_handles_labels()
-        if i == 0 and n > 1:
-            more = axes[0, -1].get_legend_handles_labels()
-            handles, labels = handles + more[0], labels + more[1]
+        handles, labels = [], []
+        for ax in axes[i]:
+            for h, lab in zip(*ax.get_legend_handles_labels()):
+                if lab not in labels:
+                    handles.append(h)
+                    labels.append(lab)
         axes[i, -1].legend(handles, labels, loc="upper left", bbox_to_anchor=(1.03, 1.0), fontsize=6.5,
                            frameon=False)
     fig.suptitle("Glossy error vs SH degree, one curve per α", fontsize=10)
@@ -516,7 +528,7 @@ def _finish(fig, **margins) -> bytes:
 
 
 def decomposition_figure(rows) -> bytes | None:
-    """One panel per material: the parts of its error vs degree, median over envmaps, min-max band.
+    """One panel per material and scene: the parts of its error vs degree, median over envmaps, min-max band.
 
     Solid: the truncation error (``sh-exact-brdf`` against the reference); dashed: the best zonal method
     against the reference; dash-dot: the zonal excess (zonal against ``sh-exact-brdf``, noise-free);
@@ -526,7 +538,7 @@ def decomposition_figure(rows) -> bytes | None:
     from .plots import _add_bands, _degree_axis, _plt
 
     rows = _rows(rows)
-    names = materials(rows)
+    names = list(dict.fromkeys((m, s) for m, s, _ in _groups(rows)))  # a panel per material and scene
     if not names:
         return None
     curves = _curves(rows)
@@ -538,10 +550,10 @@ def decomposition_figure(rows) -> bytes | None:
               "zonal": ("tab:orange", "s--", "best zonal vs ref"),
               "excess": ("tab:green", "^-.", "(c) zonal vs sh-exact-brdf"),
               "split": ("tab:red", ":", "(a) n = v = r: split-sum vs ref")}
-    for k, material in enumerate(names):
+    for k, (material, scene) in enumerate(names):
         ax = axes[k // n_cols, k % n_cols]
         best = best_zonal_method(rows, material)
-        mine = {key[1:]: c for key, c in curves.items() if key[0] == material}
+        mine = {key[1:]: c for key, c in curves.items() if key[0] == material and key[1] == scene}
         series = {"trunc": [c for (s, e, g), c in mine.items() if g == EXACT],
                   "zonal": [c for (s, e, g), c in mine.items() if g == best] if best else [],
                   "excess": [c for (s, e, g), c in mine.items() if g == best] if best else []}
@@ -582,8 +594,7 @@ def decomposition_figure(rows) -> bytes | None:
             bounds = [v for v, ok in splits if not ok]
             if bounds:
                 ax.plot([max(_swept(rows))], [max(bounds)], "v", mfc="none", mec=color, ms=5, ls="none")
-        scenes = sorted({s for (s, e, g) in mine})
-        _degree_axis(ax, f"{material} ({', '.join(scenes)})" + (f"; {best}" if best else ""),
+        _degree_axis(ax, f"{material} ({scene})" + (f"; {best}" if best else ""),
                      "relative RMS" if k % n_cols == 0 else "")
     for k in range(len(names), axes.size):
         axes[k // n_cols, k % n_cols].axis("off")
