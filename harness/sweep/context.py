@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -150,7 +150,10 @@ def prepare_group(group: Group, config: SweepConfig) -> GroupContext:
            for d in depths}
     seconds["ground_truth"] = time.perf_counter() - t
     t = time.perf_counter()
-    gbuffer = build_gbuffer(assets, subpixel=config.subpixel_of(group.material))
+    # the G-buffer of the scene's diffuse twin (the same geometry and camera): its albedo is the scene's
+    # (a conductor's diffuse reflectance is not), which a plastic's base and the smooth-pixel test read
+    surface = replace(assets, spec=spec.with_material("diffuse")) if glossy else assets
+    gbuffer = build_gbuffer(surface, subpixel=config.subpixel_of(group.material))
     seconds["gbuffer"] = time.perf_counter() - t
     judges = {d: mitsuba_judge(gt, gbuffer, group, spec.camera.width) for d, gt in gts.items()}
     main = judges[g.max_depth]
@@ -256,8 +259,6 @@ def glossy_reference(gbuffer, env, material, assets):
     albedo, ``I = I_0 + a (I_1 - I_0)``, so a spatially varying albedo (the
     Poke ball's) is the one Mitsuba renders.
     """
-    from dataclasses import replace
-
     from ..render.glossy_reference import cached_glossy_reference_image
 
     if material.kind != "plastic":
@@ -273,6 +274,14 @@ def glossy_reference(gbuffer, env, material, assets):
                    seconds=black.seconds + white.seconds, method=f"{white.method}, base mixed by the albedo",
                    continuous=np.asarray(black.continuous) & np.asarray(white.continuous),
                    cache_hit=black.cache_hit and white.cache_hit)
+
+
+def _z_excess(check: dict, accuracy: float, y: np.ndarray) -> float | None:
+    """z of the reference's difference from Mitsuba beyond its own stated relative accuracy (as the gate's):
+    ``(mse_debiased - accuracy^2 mean(GT^2)) / stderr``; a correct reference has it below k."""
+    excess = float(check["mse_debiased"][0]) - accuracy ** 2 * float((y * y).mean())
+    stderr = float(check["mse_debiased_stderr"][0])
+    return _finite(excess / stderr) if stderr > 0 else (0.0 if excess <= 0 else None)
 
 
 def exact_judge(gbuffer, env, mitsuba: Judge, why: str, assets) -> tuple[Judge, dict]:
@@ -303,7 +312,8 @@ def exact_judge(gbuffer, env, mitsuba: Judge, why: str, assets) -> tuple[Judge, 
             "rel_rmse_vs_mitsuba": _finite(check["rel_rmse"][0]),
             "rel_rmse_debiased_vs_mitsuba": _finite(check["rel_rmse_debiased"][0]),
             "mitsuba_noise_rel_rmse": _finite(check["gt_noise_rel_rmse"][0]),
-            "mitsuba_spp": int(mitsuba.gt.settings.spp), "z_test_pixels": int(tested.sum())}
+            "mitsuba_spp": int(mitsuba.gt.settings.spp), "z_test_pixels": int(tested.sum()),
+            "z_excess_vs_mitsuba": _z_excess(check, float(ref.accuracy_rel_rmse), mitsuba.y[tested])}
     noise = dict(mitsuba.noise, gt_noise_rel_rmse=float(ref.accuracy_rel_rmse), reference="exact")
     image = ref.image.astype(np.float32)
     judge = Judge(mitsuba.gt, mitsuba.mask, mitsuba.judged, noise, y=y, var=None, lum_var=None, kind="exact",
