@@ -25,6 +25,7 @@ def test_shbench_protocol_states_its_spheres_camera_and_values():
     assert p.sphere("ggx").mitsuba_bsdf() == {"type": "roughconductor", "distribution": "ggx", "alpha": 0.107,
                                             "material": "none"}
     assert p.sphere("mirror").kind == "mirror" and p.sphere("diffuse").kind == "diffuse"
+    assert get_protocol("stylelight").sphere("mirror").kind == "mirror"
     text = p.describe()
     for fact in ("64 × 64", "2 × 2 sub-samples", "albedo 0.8", "ggx:0.107", "no tone mapping", "origin (0, 0, 4)"):
         assert fact in text, fact

@@ -27,7 +27,8 @@ Bundled:
     default: the published table names no other): "diffuse" (metallic 0,
     specular 0.5, roughness 0.364), "matte silver" (metallic 1, roughness
     0.3271) and "mirror" (metallic 1, roughness 0, so alpha = max(0.001,
-    r^2) = 0.001 in Mitsuba's ``principled``); the rendered images tone-mapped
+    r^2) = 0.001 in Mitsuba's ``principled``, integrated as the lobe's albedo
+    times the reflected radiance); the rendered images tone-mapped
     each on its own as StyleLight's ``TonemapHDR`` does: gamma first
     (x^(1/2.4)), then an exposure that maps the median of the positive
     gamma-corrected values to 0.5, then clipped to [0, 1]; metrics over the
@@ -85,11 +86,15 @@ class Sphere:
     @property
     def kind(self) -> str:
         """``diffuse``, ``glossy`` or ``mirror``: which deterministic reference renders it."""
+        from .references import NARROW_ALPHA, _number
+
         spec = self.mitsuba_bsdf()
         if spec["type"] == "diffuse":
             return "diffuse"
         if spec["type"] == "conductor":
             return "mirror"
+        if spec["type"] == "principled" and max(0.001, float(_number(spec.get("roughness", 0.5))) ** 2) <= NARROW_ALPHA:
+            return "mirror"  # Mitsuba's alpha = max(0.001, r^2): integrated as rho(wo) L(r), like a mirror
         return "glossy"
 
     def text(self) -> str:

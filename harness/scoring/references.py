@@ -12,7 +12,10 @@ without Monte Carlo noise:
   refined until its own accuracy check (the rule against the next refinement
   on about a thousand strided sub-samples, times a safety factor) meets its
   target (:func:`glossy_pixels`);
-* a ``mirror``: F(wo) L(reflect(wo, n)) per sub-sample (float32 rounding).
+* a ``mirror``: F(wo) L(reflect(wo, n)) per sub-sample (float32 rounding);
+  a ``principled`` lobe narrower than :data:`NARROW_ALPHA` (Mitsuba's
+  roughness-0 principled, alpha 0.001): rho(wo) L(reflect(wo, n))
+  (:func:`narrow_lobe_pixels`).
 
 Images are the mean over the protocol's sub-samples of each fully covered
 pixel, ``pixels`` (M, 3) float64 [W m^-2 sr^-1] in the G-buffer's pixel order.
@@ -47,6 +50,7 @@ ACCURACY_SAFETY = 2.0
 CHECK_SAMPLES = 1024
 START_GRID = 16
 MAX_REFINE = 2
+NARROW_ALPHA = 0.005  # principled lobes this narrow are integrated as rho(wo) L(reflect(wo, n))
 CACHE_FORMAT = 1
 
 
@@ -170,6 +174,47 @@ def principled_radiance(spec: dict, radiance, normals, wo, *, grid: int, refine:
     return integrate(spec, diffuse) - integrate(dark, diffuse) + integrate(dark, glossy)
 
 
+def narrow_lobe_pixels(setup: SphereSetup, spec: dict, source):
+    """(pixels, stated accuracy, method) of a principled lobe narrower than :data:`NARROW_ALPHA`: rho(wo) L(r).
+
+    Mitsuba's ``principled`` clamps alpha at 0.001 (roughness 0 is not a
+    delta there, as it is in Cycles). A lobe that narrow sees the radiance at
+    the mirror direction ``r = reflect(wo, n)``: ``I = rho(wo) L(r)``, with
+    ``rho(wo)`` the lobe's own directional albedo (:func:`principled_radiance`
+    under a constant unit radiance, where its grid rule is smooth). The stated
+    accuracy is :data:`ACCURACY_SAFETY` times the relative RMS of
+    ``rho (mean_k L(r_k) - L(r))`` over the sub-samples, ``r_k`` the four
+    directions alpha away from r along the tangent axes: the variation of the
+    radiance across the lobe.
+    """
+    from ..render import glossy_reference as gr
+
+    radiance = gr.as_radiance(source)
+    unit = np.zeros((1, 3))
+    unit[0] = math.sqrt(4.0 * math.pi)  # c_00 Y_00 = 1 in every channel
+    rho = principled_radiance(spec, gr.SHRadiance(unit), setup.normals, setup.wo, grid=START_GRID, refine=1)
+    n, w = setup.normals, setup.wo
+    cos = np.sum(n * w, axis=1, keepdims=True)
+    r = 2.0 * cos * n - w
+    r /= np.linalg.norm(r, axis=1, keepdims=True)
+    front = cos > 0
+    centre = np.where(front, radiance(r), 0.0)
+    values = rho * centre
+    roughness = float(_number(spec.get("roughness", 0.5)))
+    alpha = max(0.001, roughness * roughness)
+    t1 = np.cross(r, np.where(np.abs(r[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]]))
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(r, t1)
+    spread = np.zeros_like(values)
+    for t in (t1, -t1, t2, -t2):
+        d = r + alpha * t
+        spread += radiance(d / np.linalg.norm(d, axis=1, keepdims=True))
+    spread = np.where(front, spread / 4.0, 0.0)
+    pixels = setup.pixel_mean(values)
+    accuracy = ACCURACY_SAFETY * _rel_rmse(setup.pixel_mean(rho * (spread - centre)) + pixels, pixels)
+    return pixels, float(accuracy), f"narrow-lobe/principled/alpha{alpha:g}"
+
+
 def _number(value):
     if isinstance(value, dict):
         value = value.get("value")
@@ -202,6 +247,9 @@ def glossy_pixels(setup: SphereSetup, spec: dict, source, *, target: float = TAR
     if spec["type"] != "principled":
         img = gr.glossy_reference_image(setup.gbuffer, source, spec, eye=setup.eye)
         return np.asarray(img.pixels, np.float64), float(img.accuracy_rel_rmse), img.method
+    roughness = float(_number(spec.get("roughness", 0.5)))
+    if max(0.001, roughness * roughness) <= NARROW_ALPHA:
+        return narrow_lobe_pixels(setup, spec, source)
     s = setup.gbuffer.samples_per_pixel
     count = setup.gbuffer.n_covered
     pixel_pick = np.unique(np.linspace(0, count - 1, min(count, max(1, CHECK_SAMPLES // s))).astype(np.int64))
