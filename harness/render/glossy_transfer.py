@@ -112,7 +112,7 @@ def _lobe_transfer(bsdf, lobe, normals: np.ndarray, wo: np.ndarray, grid: int, d
                    channels: int, *, lobe_rule: bool = True) -> np.ndarray:
     """``int Y_k(w) f(w, wo) (n . w) dw`` (N, channels, K) for one BSDF component, on the reference's rule.
 
-    The product rule of :func:`harness.render.glossy_reference.lobe_grid` (its
+    The product rule of :func:`harness.render.lobe_rules.lobe_grid` (its
     half-vector warp, or the hemisphere with ``lobe_rule`` False), with the
     radiance replaced by every basis function at once: one symbolic Dr.Jit loop
     over the grid points with a sum per basis function and channel.
@@ -121,16 +121,16 @@ def _lobe_transfer(bsdf, lobe, normals: np.ndarray, wo: np.ndarray, grid: int, d
     import mitsuba as mi
 
     from ..sh.basis import sh_basis_dr
-    from . import glossy_reference as ref
+    from . import lobe_rules
     from .. import backend
 
     m = backend.array_types()
     count = normals.shape[0]
-    frame, si = ref._surface(normals, wo)
+    frame, si = lobe_rules._surface(normals, wo)
     ctx = mi.BSDFContext()
     if lobe.component is not None:
         ctx.component = int(lobe.component)
-    rule_weight, n_points = ref.lobe_grid(lobe, grid, lobe_rule=lobe_rule)
+    rule_weight, n_points = lobe_rules.lobe_grid(lobe, grid, lobe_rule=lobe_rule)
     k_total = n_coefficients(degree)
 
     def body(k, acc):
@@ -154,9 +154,9 @@ def _mirror_transfer(bsdf, normals: np.ndarray, wo: np.ndarray, degree: int, cha
     import mitsuba as mi
 
     from ..sh.basis import sh_basis_dr
-    from . import glossy_reference as ref
+    from .lobe_rules import _surface
 
-    frame, si = ref._surface(normals, wo)
+    frame, si = _surface(normals, wo)
     bs, weight = bsdf.sample(mi.BSDFContext(), si, 0.5, mi.Point2f(0.5, 0.5))
     ok = (si.wi.z > 0) & (bs.wo.z > 0)
     basis = sh_basis_dr(frame.to_world(bs.wo), degree)
@@ -254,7 +254,7 @@ def cached_sh_exact_transfer(gbuffer, material, degree: int, assets) -> Transfer
     from .. import backend
     from ..materials import parse_material
     from . import gbuffer as gbuffer_module
-    from . import glossy_reference
+    from . import glossy_reference, lobe_rules
     from .cache import ArrayCache, cache_key, source_hash
 
     backend.ensure_variant()
@@ -262,7 +262,7 @@ def cached_sh_exact_transfer(gbuffer, material, degree: int, assets) -> Transfer
     directory = (Path(root).expanduser() if root else Path.home() / ".cache" / "shbench") / "glossy-transfer"
     cache = ArrayCache(directory, label="glossy-transfer", format=SH_EXACT_CACHE_FORMAT,
                        dtypes={"matrix": np.float32})
-    code = source_hash(sys.modules[__name__], glossy_reference, gbuffer_module)
+    code = source_hash(sys.modules[__name__], lobe_rules, glossy_reference, gbuffer_module)
     name = material if isinstance(material, str) else getattr(material, "name", None)
     inputs = {"format": SH_EXACT_CACHE_FORMAT, "material": name, "scene": assets.fingerprint(), "degree": int(degree),
               "samples_per_pixel": int(gbuffer.samples_per_pixel), "n_covered": int(gbuffer.n_covered),

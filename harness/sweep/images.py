@@ -65,13 +65,14 @@ def linear_copy(name: str) -> str | None:
     (the quadrature points, unwindowed and PRT: what the report's HDR tiles read), None (MC points and
     representations: their display PNG and error map only).
 
-    ``name``: ``<stem>__gt[-depth<d>].exr`` (:func:`gt_image_name`) or ``<stem>__q-<window>[-<transport>]__L<d>.exr``
+    ``name``: ``<stem>__gt[-depth<d>].exr`` (:func:`gt_image_name`), ``<stem>__gt-<material>.exr``
+    (:func:`harness.sweep.glossy.glossy_gt_image_name`) or ``<stem>__q-<window>[-<transport>]__L<d>.exr``
     (:func:`image_name`), the tag read from the end (a stem may hold ``__`` itself). The MC and
     representation EXRs were 54 % of a default sweep's folder (79.6 of 148.7 MB) and nothing read them.
     """
     import re
 
-    if re.search(r"__gt(?:-depth(?:inf|\d+))?\.exr$", name):
+    if re.search(r"__gt(?:-depth(?:inf|\d+)|-[a-z]+(?:-[0-9.]+)?)?\.exr$", name):
         return "float"
     return "half" if re.search(r"__q-[A-Za-z0-9.+-]+__L\d+\.exr$", name) else None
 
