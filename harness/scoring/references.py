@@ -347,12 +347,10 @@ class SHTransfer:
 
 def sh_transfer(setup: SphereSetup, sphere, degree: int) -> SHTransfer:
     """The transfer of ``sphere`` up to ``degree`` (computed, or read from the disk cache)."""
-    from ..render import glossy_reference as gr
-
     spec = sphere.mitsuba_bsdf()
     from ..render import transfer as transfer_module
 
-    code = (transfer_module,) if spec["type"] == "diffuse" else (gr,)
+    code = (transfer_module,) if spec["type"] == "diffuse" else _glossy_modules()
     inputs = {"what": "sh-transfer", "bsdf": _jsonable(spec), "degree": int(degree), "setup": setup.fingerprint,
               **_versions(), "code": _source_hash(*code)}
     cached = _cache().load_arrays(_key(inputs), ("matrix",))
@@ -417,6 +415,19 @@ def _versions() -> dict:
     return {"variant": mi.variant(), "mitsuba": mi.__version__, "drjit": dr.__version__, "format": CACHE_FORMAT}
 
 
+def _glossy_modules() -> tuple:
+    """The modules whose source the glossy references depend on (a change there is a new cache key)."""
+    import importlib
+
+    out = []
+    for name in ("glossy_reference", "radiance_sources", "lobe_rules"):
+        try:
+            out.append(importlib.import_module(f"..render.{name}", __package__))
+        except ImportError:
+            continue
+    return tuple(out)
+
+
 _HASHES: dict = {}
 
 
@@ -443,12 +454,11 @@ def _jsonable(value):
 
 def cached_sphere_image(setup: SphereSetup, sphere, env) -> SphereImage:
     """:func:`sphere_image`, cached on disk by the lighting's content (truths, and envmap predictions)."""
-    from ..render import glossy_reference as gr
     from ..render import gbuffer as gbuffer_module
     from ..render import reference as reference_module
 
     spec = sphere.mitsuba_bsdf()
-    code = (reference_module, gbuffer_module) if spec["type"] == "diffuse" else (gr, gbuffer_module)
+    code = (reference_module, gbuffer_module) if spec["type"] == "diffuse" else _glossy_modules() + (gbuffer_module,)
     inputs = {"what": "sphere-image", "bsdf": _jsonable(spec), "environment": env.content_hash(),
               "setup": setup.fingerprint, **_versions(), "code": _source_hash(*code)}
     key = _key(inputs)
