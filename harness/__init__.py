@@ -9,7 +9,7 @@ Stages (one module or sub-package each, data flowing one way):
 
 # The one source of the version: pyproject.toml reads this line without importing the package
 # ([tool.setuptools.dynamic]); `shbench --version` and every results/gate/bench provenance read it too.
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 from .backend import pin_blas_to_one_thread as _pin_blas_to_one_thread
 
