@@ -19,7 +19,7 @@
 from __future__ import annotations
 
 from .. import conventions as cv
-from .suite import Case, Floor
+from .cases import Case, Floor
 
 
 def glossy_shade_case(case: Case, sphericart: bool):

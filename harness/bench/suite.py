@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import conventions as cv
+from .cases import Case, Floor
 from .machine import Rates
 
 FULL_REPEATS = 9
@@ -66,24 +67,6 @@ class Timing:
         return {"median_s": self.median_s, "min_s": self.min_s, "repeats": len(self.seconds),
                 "seconds": list(self.seconds), "first_call_s": self.first_call_s,
                 "first_call_only": self.first_call_only, "paired": self.paired}
-
-
-@dataclass(frozen=True)
-class Floor:
-    flops: float
-    bytes: float
-    flop_rate: str  # which measured rate the flops are divided by
-    formula: str
-
-    def seconds(self, rates: Rates) -> float:
-        return max(self.flops / getattr(rates, self.flop_rate), self.bytes / rates.bandwidth)
-
-    def bound(self, rates: Rates) -> str:
-        return "compute" if self.flops / getattr(rates, self.flop_rate) >= self.bytes / rates.bandwidth else "memory"
-
-    def to_json(self, rates: Rates) -> dict:
-        return {"flops": self.flops, "bytes": self.bytes, "flop_rate": self.flop_rate,
-                "seconds": self.seconds(rates), "bound": self.bound(rates), "formula": self.formula}
 
 
 def median_interval(values, confidence: float = 0.95) -> tuple[float, float] | None:
@@ -232,14 +215,6 @@ def _array3f(m, values: np.ndarray):
 
 
 # ----------------------------------------------------------------------- cases
-@dataclass(frozen=True)
-class Case:
-    id: str
-    kind: str
-    params: dict
-    target_s: float | None = None
-
-
 def default_cases(*, scale: float = 1.0, large: bool = False) -> list[Case]:
     """The bench's cases; ``scale`` < 1 shrinks every size (smoke tests only).
 

@@ -81,7 +81,7 @@ def score_case(case, sphericart: bool = False):
     def ours():
         return score(truths, folder / "predictions", validate=0, config=config)
 
-    from ..bench.suite import Floor
+    from ..bench.cases import Floor
     from .protocols import get_protocol
     from .references import sphere_setup
 
