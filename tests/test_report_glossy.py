@@ -15,7 +15,7 @@ from harness.report.findings import findings
 from harness.report.glossy import (DegreeNeeded, best_zonal_method, decomposition_table, degree_needed,
                                    degrees_needed_table, glossy_finding, markdown, material_alpha, materials,
                                    reference_z_table, section)
-from harness.report.summary import ErrorCell, format_cell
+from harness.report.cells import ErrorCell, format_cell
 
 DEGREES = (0, 1, 2, 4, 8)
 # errors against the reference: material -> envmap -> glossy method -> {degree: error}

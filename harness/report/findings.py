@@ -12,74 +12,13 @@ from __future__ import annotations
 
 import html
 import math
-from dataclasses import dataclass, field
 
-from ..metrics import format_error
+from .cells import Finding, _Cell, _cell, _row_cell, _span
 
 FOCUS_DEGREE = 2  # Ramamoorthi & Hanrahan's nine coefficients: the degree engines ship
 REFERENCE_SAMPLES = 10_000  # the MC budget the sampler sentence is stated at (10^4: a per-frame probe update)
 MC_RATIO = 1.5  # "within 1.5x of quadrature": MC noise adds at most half of the quadrature error again
 DOMINANCE = 0.5  # the top-degree error is at least this share of the error at each lower degree >= FOCUS_DEGREE
-
-
-@dataclass(frozen=True)
-class Finding:
-    """One sentence of the findings and the numbers it states.
-
-    ``topic``: {"degree", "samplers", "model", "prt", "glossy", "resolution"}; ``numbers``: what the
-    sentence says, by name (relative errors as fractions, counts as ints).
-    """
-
-    topic: str
-    text: str
-    numbers: dict = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class _Cell:
-    """A point as the report shows it: ``shown`` is its error, or its 95 % upper bound when unresolved."""
-
-    shown: float
-    resolved: bool
-
-
-def _cell(value, upper, resolved) -> _Cell | None:
-    shown = value if resolved else upper
-    if shown is None or not math.isfinite(float(shown)):
-        return None
-    return _Cell(float(shown), bool(resolved))
-
-
-def _row_cell(r: dict) -> _Cell | None:
-    resolved = r.get("resolved", True) is not False
-    return _cell(r.get("rel_rmse_debiased"), r.get("rel_rmse_upper"), resolved)
-
-
-def _pct(value: float) -> str:
-    return format_error(value)
-
-
-def _num(value: float) -> str:
-    return format_error(value).removesuffix(" %")
-
-
-def _span(cells) -> tuple[str, dict]:
-    """The text and numbers of a set of points' errors.
-
-    All resolved: ``lo–hi %`` (min and max). Any unresolved: ``at most hi %`` with hi the largest
-    shown number (errors and upper bounds alike) -- true of every point, whereas a lower end
-    would not be (an unresolved error may lie anywhere below its bound).
-    """
-    cells = [c for c in cells if c is not None]
-    lo, hi = min(c.shown for c in cells), max(c.shown for c in cells)
-    unresolved = sum(not c.resolved for c in cells)
-    numbers = {"lo": lo, "hi": hi, "points": len(cells), "unresolved": unresolved}
-    if unresolved:
-        which = f"all {len(cells)}" if unresolved == len(cells) else f"{unresolved} of {len(cells)}"
-        return f"at most {_pct(hi)} ({which} unresolved: upper bounds)", numbers
-    if _num(lo) == _num(hi):
-        return _pct(hi), numbers
-    return f"{_num(lo)}–{_pct(hi)}", numbers
 
 
 def _unshadowed(r) -> bool:
@@ -142,7 +81,7 @@ def _degree_finding(q: list[dict], convex: list[str]) -> Finding | None:
 
 def _mc_cell(points) -> _Cell | None:
     """The median over seeds (resolved when most seeds are; else the median upper bound)."""
-    from .summary import mc_median_cell
+    from .cells import mc_median_cell
 
     c = mc_median_cell(points)
     return None if c is None else _cell(c.value, c.upper, c.resolved)

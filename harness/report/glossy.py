@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..metrics import format_error
-from .summary import ErrorCell, error_cell, format_cell
+from .cells import ErrorCell, error_cell, format_cell
 
 THRESHOLDS = (0.01, 0.05, 0.10)  # the issue's headline: degree needed for 1 %, 5 % and 10 %
 DECOMPOSITION_DEGREES = (2, 4, 8, 16)  # the engines' nine coefficients, then doublings to the sweep's usual top
@@ -186,7 +186,7 @@ def degree_needed(errors: dict, threshold: float) -> DegreeNeeded | None:
 
     Examples
     --------
-    >>> from harness.report.summary import ErrorCell
+    >>> from harness.report.cells import ErrorCell
     >>> str(degree_needed({0: ErrorCell(0.5), 2: ErrorCell(0.04), 4: ErrorCell(0.02)}, 0.05))
     '1–2'
     >>> str(degree_needed({0: ErrorCell(0.5), 1: ErrorCell(0.2)}, 0.05))
@@ -362,7 +362,7 @@ def glossy_finding(rows, *, alpha: float = FOCUS_ALPHA, degree: int = FOCUS_DEGR
     (:func:`degree_needed`).
     Ranges as :func:`harness.report.findings.findings` states them (``at most`` with any bound).
     """
-    from .findings import Finding, _cell, _span
+    from .cells import Finding, _cell, _span
 
     rows = _rows(rows)
     lobes = [m for m in materials(rows) if material_alpha(m) not in (None, 0.0)]

@@ -12,7 +12,7 @@ import base64
 import html
 from pathlib import Path
 
-from .summary import format_cell
+from .cells import format_cell
 
 
 def _mime(data: bytes) -> str:

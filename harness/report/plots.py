@@ -441,7 +441,7 @@ def overview_samples(data, scene: str, degree: int, groups: dict) -> bytes | Non
     dotted: the quadrature error (N -> infinity), median over envmaps; dash-dot: the median GT noise
     floor when a path tracer judged the scene; dashed: slope N^-1/2.
     """
-    from .summary import mc_median_cell
+    from .cells import mc_median_cell
 
     keys = [k for k in data.mc.keys() if k[0] == scene and k[3] == "none" and k[4] == "unshadowed" and k[5] == degree]
     if not keys:

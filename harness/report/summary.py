@@ -3,42 +3,9 @@
 from __future__ import annotations
 
 from collections import defaultdict
-from dataclasses import dataclass
 
-import numpy as np
-
-from ..metrics import VALIDATION_ALPHA, format_error, sidak_z
-
-
-@dataclass(frozen=True)
-class ErrorCell:
-    """A relative error as the report shows it: the value if resolved, else ``< upper``."""
-
-    value: float | None
-    upper: float | None = None
-    resolved: bool = True
-
-    def __str__(self) -> str:
-        return format_error(self.value, self.upper, self.resolved)
-
-
-def error_cell(row: dict | None, metric: str = "rel_rmse_debiased") -> ErrorCell | None:
-    """The display cell of one point (its upper bound when unresolved); None without a row."""
-    if row is None:
-        return None
-    value = row.get(metric)
-    if metric != "rel_rmse_debiased":  # other judgements carry no bound of their own
-        return ErrorCell(value)
-    return ErrorCell(value, row.get("rel_rmse_upper"), row.get("resolved", True) is not False)
-
-
-def median_cell(rs: list[dict]) -> ErrorCell | None:
-    """Median over points (MC seeds): resolved when most of them are; else the median upper bound."""
-    if not rs:
-        return None
-    resolved = sum(1 for r in rs if r.get("resolved", True) is not False) * 2 > len(rs)
-    return ErrorCell(_median(r.get("rel_rmse_debiased") for r in rs),
-                     _median(r.get("rel_rmse_upper") for r in rs), resolved)
+from ..metrics import VALIDATION_ALPHA, sidak_z
+from .cells import ErrorCell, _plain, error_cell, format_cell, mc_median_cell  # noqa: F401  (re-exported)
 
 
 def reference_label(group: dict) -> str:
@@ -50,24 +17,8 @@ def reference_label(group: dict) -> str:
     return f"mitsuba {spp} spp" if spp else "mitsuba"
 
 
-def _median(values):
-    """Median of the finite values (None, NaN and inf left out); None if there is none."""
-    v = np.asarray([np.nan if x is None else x for x in values] if not isinstance(values, np.ndarray) else values,
-                   float)
-    v = v[np.isfinite(v)]
-    return float(np.median(v)) if v.size else None
-
-
 def _unshadowed(r) -> bool:
     return r.get("transport", "unshadowed") == "unshadowed"
-
-
-def mc_median_cell(points: dict | None) -> ErrorCell | None:
-    """:func:`median_cell` of aggregated MC points (:class:`harness.report.data.McAggregate` arrays)."""
-    if points is None or not len(points["resolved"]):
-        return None
-    resolved = int(points["resolved"].sum()) * 2 > len(points["resolved"])
-    return ErrorCell(_median(points["rel_rmse_debiased"]), _median(points["rel_rmse_upper"]), resolved)
 
 
 def summary_table(rows, groups: dict) -> tuple[list[str], list[list]]:
@@ -144,19 +95,6 @@ def transport_table(rows: list[dict]) -> tuple[list[str], list[list]]:
                     line += [error_cell(rs.get(d), "interreflected_gt_rel_rmse_debiased") for d in shown]
                     table.append(line)
     return header, table
-
-
-def _plain(value):
-    return None if value is None else ErrorCell(value)
-
-
-def format_cell(value) -> str:
-    """Text of a table cell: errors via :func:`harness.metrics.format_error` (never ``0.00 %``)."""
-    if value is None:
-        return "–"
-    if isinstance(value, float):
-        return format_error(value)
-    return str(value)
 
 
 def unresolved_counts(rows: list[dict]) -> dict:
