@@ -68,8 +68,8 @@ def test_sweep_keeps_linear_copies_of_the_ground_truths_and_quadrature_points_on
              "sphere__city__q-none__L8.exr": "half", "torus-knot__studio__q-none-shadowed__L4.exr": "half",
              "sphere__city__mc-uniform-none-N100__L2.exr": None, "donut__city__rep-zh3.exr": None,
              "my__gt__scene__city__mc-sobol-none-N1000__L4.exr": None, "a__q-b__city__q-hann__L16.exr": "half",
-             "sphere__city__gt-ggx-0.1.exr": "float", "pokeball__city__gt-plastic-0.2.exr": "float",
-             "sphere__city__gt-mirror.exr": "float", "sphere__city__ggx-0.1-zonal__L2.exr": None}
+             "sphere__city__gt-ggx-0.1.exr": "half", "pokeball__city__gt-plastic-0.2.exr": "half",
+             "sphere__city__gt-mirror.exr": "half", "sphere__city__ggx-0.1-zonal__L2.exr": None}
     assert {n: linear_copy(n) for n in names} == names
     image = np.random.default_rng(4).lognormal(0.0, 1.0, (8, 8, 3)).astype(np.float32)
     heat = np.zeros((8, 8, 3), np.uint8)

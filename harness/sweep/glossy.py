@@ -34,8 +34,9 @@ from .context import GroupContext
 from .plan import DEGREE_FREE_METHODS, Group, Unit
 from .points import _lighting_points
 
-GLOSSY_IMAGE_DEGREES = (2, 8, 16)  # of materials.degrees x report.image_degrees: the report's highlight grids
-GLOSSY_IMAGE_METHODS = ("zonal", "split-sum", "sh-exact-brdf")
+GLOSSY_IMAGES = {"zonal": (2, 8, 16), "split-sum": (None,), "sh-exact-brdf": (8,)}
+"""The images a material group stores (method -> degrees, also among report.image_degrees): the report's
+highlight grids (GT | reference | zonal L2, L8, L16 | split-sum | sh-exact-brdf L8)."""
 
 
 def material_tag(material: str) -> str:
@@ -131,8 +132,8 @@ def glossy_rows(ctx: GroupContext, unit: Unit, config: SweepConfig, images: list
             row["coeff_rel_error"] = lighting.points[lighting_index][3]
             row["radiance_rel_l2"] = _finite(lighting.radiance_error[lighting_index])
         row["rel_rmse_vs_sh_exact"] = None if versus is None else _finite(versus[p])
-        if (images is not None and not probe and method in GLOSSY_IMAGE_METHODS
-                and (degree is None or (degree in GLOSSY_IMAGE_DEGREES and degree in config.image_degrees))):
+        if (images is not None and not probe and degree in GLOSSY_IMAGES.get(method, ())
+                and (degree is None or degree in config.image_degrees)):
             image = ctx.gbuffer.scatter(shaded[:, :, p])
             images.extend(_point_images(ctx, unit, degree, image, judge))
         rows.append(row)

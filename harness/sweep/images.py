@@ -62,8 +62,8 @@ def group_images(ctx: GroupContext) -> list:
 
 def linear_copy(name: str) -> str | None:
     """Which linear EXR an image file keeps: "float" (the ground truths: the arbiter, with its noise), "half"
-    (the quadrature points, unwindowed and PRT: what the report's HDR tiles read), None (MC points and
-    representations: their display PNG and error map only).
+    (the quadrature points, unwindowed and PRT, and the material groups' GTs: what the report's HDR tiles
+    read), None (MC points, representations and glossy points: their display PNG and error map only).
 
     ``name``: ``<stem>__gt[-depth<d>].exr`` (:func:`gt_image_name`), ``<stem>__gt-<material>.exr``
     (:func:`harness.sweep.glossy.glossy_gt_image_name`) or ``<stem>__q-<window>[-<transport>]__L<d>.exr``
@@ -72,8 +72,10 @@ def linear_copy(name: str) -> str | None:
     """
     import re
 
-    if re.search(r"__gt(?:-depth(?:inf|\d+)|-[a-z]+(?:-[0-9.]+)?)?\.exr$", name):
+    if re.search(r"__gt(?:-depth(?:inf|\d+))?\.exr$", name):
         return "float"
+    if re.search(r"__gt-[a-z]+(?:-[0-9.]+)?\.exr$", name):  # a material group's GT: the report's HDR tile
+        return "half"
     return "half" if re.search(r"__q-[A-Za-z0-9.+-]+__L\d+\.exr$", name) else None
 
 

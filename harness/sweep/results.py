@@ -243,10 +243,15 @@ def rows_to_table(rows: list[dict], schema=None):
 
 
 def write_part(path, rows: list[dict]) -> None:
-    """One finished unit's rows as a Parquet file, atomically."""
+    """One finished unit's rows as a Parquet file, atomically.
+
+    Without column statistics or the stored Arrow schema (the footer is most of a small part's bytes,
+    and the columns' Parquet types read back as :func:`arrow_schema`'s): a part is read whole, by
+    :func:`read_part`, never filtered by its statistics.
+    """
     _, pq = _pyarrow()
     with atomic_path(path) as tmp:
-        pq.write_table(rows_to_table(rows), tmp)
+        pq.write_table(rows_to_table(rows), tmp, write_statistics=False, store_schema=False)
 
 
 def part_row_count(path) -> int | None:
