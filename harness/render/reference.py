@@ -60,12 +60,9 @@ dominate (at 2 points on ``city``, 99.9 % of the squared error sat in 1 % of
 random normals, those whose horizon crosses the sun): :func:`band_subdivisions`
 cuts the bands of rows whose second difference along phi exceeds
 :data:`BRIGHT_KINK` times the map's mean radiance into up to :data:`MAX_REFINE`
-equal cells (``ceil((K / (100 S))^(1/4))``). Measured at 16384 random normals
-(the bench's), relative RMS error at 2 points against 12 on the same cells,
-uniform cells -> refined (cells over the sphere): city 1.6e-6 -> 2.2e-8 (511
--> 528), studio 2.2e-7 (561), forest 4.5e-8 (528), sunset 1.8e-8 (521),
-courtyard 4.6e-8 (511: nothing refined). Uniform cells on city: 1.7e-7 with 3
-points, 7.8e-8 with 4, 1.9e-8 with 6.
+equal cells (``ceil((K / (100 S))^(1/4))``), which takes the sunny maps' error
+down by about two orders of magnitude for a few per cent more cells
+(docs/performance.md has the figures).
 
 Own accuracy. ``reference_irradiance(..., check=True)`` (the default) runs the
 kernel with ``nodes`` points (:data:`DEFAULT_NODES` = 2) on every normal and
