@@ -36,7 +36,7 @@ source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 exclude_patterns = ["_build", "examples/README.rst", "**/GALLERY_HEADER.rst"]
 root_doc = "index"
 
-myst_enable_extensions: list[str] = []
+myst_enable_extensions: list[str] = ["deflist"]  # the method lists of glossy.md and scoring.md
 myst_heading_anchors = 3
 
 # Offline: no maths extension (MathJax would be fetched from a CDN); formulas are written in

@@ -108,7 +108,7 @@ def reflectance_dict(albedo) -> dict:
     return {"type": "rgb", "value": value}
 
 
-#: kind -> constructor(argument: str | None, *, text: str, source: str) -> Material
+#: kind -> ``constructor(argument: str | None, *, text: str, source: str) -> Material``
 MATERIALS: dict = {}
 
 
