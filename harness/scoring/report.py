@@ -24,6 +24,7 @@ from .metrics import METRICS, format_metric
 LABELS = {"rmse": "RMSE", "rel_rmse": "relative RMSE", "si_rmse": "si-RMSE", "angular_error": "angular error",
           "psnr": "PSNR"}
 MAX_LISTED = 20
+ODD_BAND_WARNING = 0.1  # odd bands l >= 3 wrong by more than this (relative to their truth) are flagged
 
 
 def _floors(rows) -> dict:
@@ -111,7 +112,6 @@ def sections(result) -> list:
                     [[str(l), format_metric(float(np.nanmean(v)), "rel_rmse"),
                       format_metric(float(np.nanmedian(v)), "rel_rmse"),
                       "yes" if (l <= 2 or l % 2 == 0) else "no (Â_l = 0)"] for l, v in sorted(by_band.items())]))
-        from .score import ODD_BAND_WARNING
 
         odd = [r for r in sh_rows if r["odd_high_rel_error"] is not None
                and math.isfinite(r["odd_high_rel_error"]) and r["odd_high_rel_error"] > ODD_BAND_WARNING]

@@ -37,7 +37,6 @@ from . import metrics as metrics_module
 from .metrics import METRICS
 
 FLOAT32_RESOLUTION = 1.2e-7  # float32 rounding of the images: the floor of any stated accuracy
-ODD_BAND_WARNING = 0.1  # odd bands l >= 3 wrong by more than this (relative to their truth) are flagged
 
 IDENTITY = ("truth", "prediction", "kind", "convention", "degree", "protocol", "sphere", "material")
 VALUES = METRICS + ("si_scale", "truth_rms", "truth_peak", "reference_accuracy", "truth_accuracy", "prediction_accuracy",
