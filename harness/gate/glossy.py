@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .measure import ErrorPoint, Group, error_point
+from .points import ErrorPoint, Group, error_point
 
 FURNACE_NODES = 256
 """Exact albedos the white-furnace reference interpolates between (:func:`furnace_albedo`)."""
