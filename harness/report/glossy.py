@@ -38,19 +38,8 @@ import numpy as np
 from ..metrics import format_error
 from .cells import ErrorCell, error_cell, format_cell
 from .glossy_figures import error_vs_degree_figure, decomposition_figure  # noqa: F401
-from .glossy_rows import (material_alpha, _rows, materials, _label, _groups, _curves, _shown, _swept, best_zonal_method)  # noqa: F401
-
-THRESHOLDS = (0.01, 0.05, 0.10)  # the issue's headline: degree needed for 1 %, 5 % and 10 %
-DECOMPOSITION_DEGREES = (2, 4, 8, 16)  # the engines' nine coefficients, then doublings to the sweep's usual top
-IMAGE_DEGREES = (2, 8, 16)  # the degrees the sweep writes glossy images for (harness.sweep.glossy)
-ZONAL_METHODS = ("zonal", "zonal-frostbite", "zonal-filament")
-EXACT = "sh-exact-brdf"
-SPLIT_SUM = "split-sum"
-Z_FLAG = 3.0  # |z| above this: the reference and Mitsuba disagree by more than three standard errors
-FOCUS_ALPHA = 0.3  # the findings sentence's lobe (the gate's middle α), or the swept α nearest to it
-FOCUS_DEGREE = 8  # ... and degree (the sweep's usual top of the diffuse part), or the largest swept below
-FOCUS_THRESHOLD = 0.05  # ... and the threshold of its "within on every map from degree d" (the middle one)
-
+from .glossy_rows import (THRESHOLDS, DECOMPOSITION_DEGREES, IMAGE_DEGREES, EXACT, SPLIT_SUM, Z_FLAG, FOCUS_ALPHA, FOCUS_DEGREE, FOCUS_THRESHOLD, _curves, _groups, _label, _rows, _shown, _swept,
+                          best_zonal_method, material_alpha, materials)  # noqa: F401
 
 # ------------------------------------------------------------------ degree needed
 @dataclass(frozen=True)

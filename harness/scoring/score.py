@@ -364,28 +364,6 @@ def score(truths, predictions_folder, *, protocol: str = "shbench", convention: 
 # --------------------------------------------------------------------------- files
 
 
-def _format(value) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return "" if not math.isfinite(value) else repr(value)
-    return str(value)
-
-
-def rows_to_csv(rows, columns) -> str:
-    import csv
-    import io
-
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(columns)
-    for row in rows:
-        writer.writerow([_format(row.get(c)) for c in columns])
-    return buf.getvalue()
-
-
 def arrow_table(rows, metadata: dict | None = None):
     """The rows as a typed Arrow table: degree int64, metrics float64, the rest strings (empty cells null)."""
     import json
@@ -419,6 +397,8 @@ def write_results(result: ScoreResult, output) -> dict:
     if out.exists() and not out.is_dir():
         raise UserError(f"-o {out} is a file; give a folder for the score's files")
     document = score_document(result)
+    from ..sweep.results import rows_to_csv
+
     write_text_atomic(out / "results.csv", rows_to_csv(result.rows, COLUMNS))
     with atomic_path(out / "results.parquet") as tmp:
         pq.write_table(arrow_table(result.rows, {"protocol": result.protocol.name}), tmp)

@@ -111,12 +111,14 @@ def _format(value) -> str:
     return str(value)
 
 
-def rows_to_csv(rows: list[dict]) -> str:
+def rows_to_csv(rows: list[dict], columns=COLUMNS) -> str:
+    """CSV text of ``rows`` (dicts) in ``columns`` (default results.csv's): empty cells for None and non-finite
+    floats, ``true``/``false``, floats by ``repr`` (they read back to the same bits)."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(COLUMNS)
+    writer.writerow(columns)
     for row in rows:
-        writer.writerow([_format(row.get(c)) for c in COLUMNS])
+        writer.writerow([_format(row.get(c)) for c in columns])
     return buf.getvalue()
 
 
