@@ -27,51 +27,146 @@ def test_shbench_protocol_states_its_spheres_camera_and_values():
     assert p.sphere("mirror").kind == "mirror" and p.sphere("diffuse").kind == "diffuse"
     assert get_protocol("stylelight").sphere("mirror").kind == "mirror"
     text = p.describe()
-    for fact in ("64 × 64", "2 × 2 sub-samples", "albedo 0.8", "ggx:0.107", "no tone mapping", "origin (0, 0, 4)"):
+    for fact in ("64 × 64", "2 × 2 sub-samples", "albedo 0.8", "ggx:0.107", "no tone mapping", "camera at (0, 0, 4)"):
         assert fact in text, fact
-    assert p.tonemap is None and p.psnr_peak is None and p.envmap_size is None
+    assert p.tonemap is None and p.envmap_size is None and p.camera is None and p.metric_convention == "shbench"
 
 
-def test_stylelight_protocol_materials_and_differences():
+def test_stylelight_protocol_materials_camera_and_differences():
     p = get_protocol("stylelight")
     diffuse, silver, mirror = (p.sphere(n).mitsuba_bsdf() for n in ("diffuse", "ggx", "mirror"))
     assert diffuse["type"] == "principled" and (diffuse["metallic"], diffuse["specular"], diffuse["roughness"]) == \
         (0.0, 0.5, 0.364)
     assert (silver["metallic"], silver["roughness"]) == (1.0, 0.3271)
-    assert (mirror["metallic"], mirror["roughness"]) == (1.0, 0.0)
-    assert p.envmap_size == (256, 128) and p.psnr_peak == 1.0
+    assert (mirror["metallic"], mirror["specular"], mirror["roughness"]) == (1.0, 0.2, 0.0)
+    assert p.envmap_size == (256, 128) and p.tonemap == Tonemap(2.4, 50.0, 0.5, clip=False)
+    assert p.metric_convention == "stylelight" and p.sh_as_map
+    # their Blender camera (0, -16, 2) in Mitsuba's frame (n_m = (n_b.y, n_b.z, n_b.x)), looking at the sphere
+    cam = p.scene_spec().camera
+    assert cam.origin == (-16.0, 2.0, 0.0) and cam.target == (0.0, 0.0, 0.0) and cam.up == (0.0, 1.0, 0.0)
     text = p.describe()
-    assert "gamma 2.4" in text and "256 × 128" in text and "Differences that remain" in text
-    assert "Cycles" in text and "denoiser" in text
+    for fact in ("gamma", "x^(1/2.4)", "256 × 128", "not clipped", "Matched to the origin's code", "9dcd569",
+                 "fast_rmse.py", "Differences that remain", "Cycles", "denoiser", "alpha > 0", "scipy.ndimage.zoom",
+                 "camera at (-16, 2, 0)"):
+        assert fact in text, fact
 
 
-def test_stylelight_tone_mapping_and_metrics_on_a_case_computed_by_hand():
-    # pixel values a^2.4 so that the gamma step gives a back: a = 0.5, 1, 2, 4 (one grey pixel each)
-    a = np.array([0.5, 1.0, 2.0, 4.0])
-    truth = np.repeat((a ** 2.4)[:, None], 3, axis=1)
-    mapped = Tonemap().apply(truth)
-    # median of the positive gamma-corrected values: (1 + 2) / 2 = 1.5 -> exposure 0.5 / 1.5 = 1/3;
-    # values 1/6, 1/3, 2/3 and 4/3 clipped to 1
-    expected = np.array([1 / 6, 1 / 3, 2 / 3, 1.0])
-    # (TonemapHDR's exposure is 0.5 / (median + 1e-10): relative 1e-10 from the hand values, 1e-7 in squared terms)
-    np.testing.assert_allclose(mapped[:, 0], expected, rtol=1e-9)
-    # an estimate twice as bright everywhere: its own exposure cancels the factor exactly
-    np.testing.assert_allclose(Tonemap().apply(2 * truth), mapped, rtol=1e-9)
-    # an estimate with its brightest pixel halved: gamma-corrected 0.5, 1, 2, 4 / 2^(1/2.4); median 1.5 again
-    estimate = truth.copy()
-    estimate[3] /= 2.0
-    e = Tonemap().apply(estimate)[:, 0]
-    top = min(1.0, 4.0 / 2 ** (1 / 2.4) / 3.0)
-    np.testing.assert_allclose(e, [1 / 6, 1 / 3, 2 / 3, top], rtol=1e-9)
-    # metrics on the tone-mapped values, by hand: only the last pixel differs, by 1 - top in each channel
-    out = image_metrics_batch(mapped, Tonemap().apply(estimate)[None], peak=1.0)
-    mse = (1.0 - top) ** 2 / 4.0
-    assert out["rmse"][0] == pytest.approx(math.sqrt(mse), rel=1e-6)
-    assert out["psnr"][0] == pytest.approx(10 * math.log10(1.0 / mse), rel=1e-6)
-    assert out["angular_error"][0] == pytest.approx(0.0, abs=1e-6)  # grey stays grey
-    s = float(np.sum(mapped * Tonemap().apply(estimate))) / float(np.sum(Tonemap().apply(estimate) ** 2))
-    residual = s * Tonemap().apply(estimate) - mapped
-    assert out["scale"][0] == pytest.approx(s) and out["si_rmse"][0] == pytest.approx(math.sqrt(np.mean(residual ** 2)))
+# --- StyleLight's own code, reimplemented in numpy as read in github.com/Wanggcong/StyleLight (commit 9dcd569):
+# evaluation/util.py class TonemapHDR (lines 31-64), called by evaluation/tonemap.py as
+# TonemapHDR(gamma=2.4, percentile=50, max_mapping=0.5)(exr, clip=False) (lines 24 and 34), and
+# evaluation/fast_rmse.py rmse (17-36), si_rmse (39-79) and angular (84-97) with all_pixels = False, the mask
+# being the prediction render's alpha > 0.
+
+def _their_tonemap(numpy_img, gamma=2.4, percentile=50, max_mapping=0.5, clip=False):
+    with np.errstate(invalid="ignore"):
+        power_numpy_img = np.power(numpy_img, 1 / gamma)
+    non_zero = power_numpy_img > 0
+    if non_zero.any():
+        r_percentile = np.percentile(power_numpy_img[non_zero], percentile)
+    else:
+        r_percentile = np.percentile(power_numpy_img, percentile)
+    alpha = max_mapping / (r_percentile + 1e-10)
+    tonemapped_img = np.multiply(alpha, power_numpy_img)
+    if clip:
+        tonemapped_img = np.clip(tonemapped_img, 0, 1)
+    return tonemapped_img.astype("float32"), alpha
+
+
+def _their_mask(pred):
+    mask = np.zeros(pred.shape[:2])
+    mask[pred[:, :, 3] > 0] = 1
+    return mask
+
+
+def _their_rmse(pred, gt):
+    mask = _their_mask(pred)
+    num_pixel = mask.sum()
+    error_ = (pred[:, :, :3] - gt[:, :, :3]) ** 2
+    mask_error = np.multiply(error_, np.repeat(mask[:, :, np.newaxis], 3, axis=2))
+    return np.sqrt(mask_error.sum() / num_pixel)
+
+
+def _their_si_rmse(pred, gt):
+    mask = _their_mask(pred)
+    num_pixel = mask.sum()
+    m3 = np.repeat(mask[:, :, np.newaxis], 3, axis=2)
+    a = np.multiply(pred[:, :, :3] ** 2, m3).sum()
+    b = np.multiply(-(2 * pred[:, :, :3] * gt[:, :, :3]), m3).sum()
+    c = np.multiply(gt[:, :, :3] ** 2, m3).sum()
+    return np.sqrt((4 * a * c - b ** 2) / (4 * a) / num_pixel)
+
+
+def _their_angular(pred, gt):
+    mask = _their_mask(pred)
+    num_pixel = mask.sum()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.sum(gt[:, :, :3] * pred[:, :, :3], axis=2) / (np.linalg.norm(gt[:, :, :3], axis=2)
+                                                               * np.linalg.norm(pred[:, :, :3], axis=2))
+    cos = np.clip(cos, 0, 1)
+    angular = np.nan_to_num(np.multiply(np.arccos(cos), mask))
+    return np.degrees(angular.sum() / num_pixel)
+
+
+def test_tone_mapping_equals_their_tonemaphdr_on_a_map_with_zeros_and_negative_texels():
+    rng = np.random.default_rng(3)
+    hdr = (rng.lognormal(0.0, 2.0, size=(16, 32, 3))).astype(np.float32)
+    hdr[0, :5] = 0.0
+    hdr[3, 4, 1] = -2e-3  # lossy EXRs carry small negative values (DESIGN.md section 7)
+    theirs, alpha = _their_tonemap(hdr)
+    ours = Tonemap().apply(hdr)
+    assert Tonemap().exposure(hdr) == pytest.approx(alpha, rel=1e-6)  # theirs computes in float32 on a float32 map
+    finite = np.isfinite(theirs)
+    assert not finite[3, 4, 1] and finite.sum() == hdr.size - 1  # theirs: NaN at the negative texel
+    np.testing.assert_allclose(ours[finite], theirs[finite], rtol=1e-6)
+    assert ours[3, 4, 1] == 0.0
+    assert ours.max() > 1.0  # clip=False: the bright texels stay above 1
+    # the protocol's map is exactly that, per map (its own exposure), after the resize
+    from harness.envmap.environment import Environment
+
+    env = Environment(np.abs(hdr), name="x")
+    lit = get_protocol("stylelight").lighting(env)
+    small = resize_environment(env, 256, 128).bitmap
+    np.testing.assert_allclose(lit.bitmap, _their_tonemap(small)[0], rtol=1e-6)
+    # a prediction twice as bright everywhere gets the same map (its own exposure cancels the factor)
+    twice = get_protocol("stylelight").lighting(Environment(2 * np.abs(hdr), name="y"))
+    np.testing.assert_allclose(twice.bitmap, lit.bitmap, rtol=1e-6)
+
+
+def test_stylelight_metrics_equal_their_fast_rmse_on_masked_rgba_renders():
+    rng = np.random.default_rng(5)
+    h, w = 12, 14
+    yy, xx = np.mgrid[0:h, 0:w]
+    alpha = ((yy - 5.5) ** 2 + (xx - 6.5) ** 2 < 25).astype(np.float64)  # a disk (the sphere's coverage)
+    gt = np.concatenate([rng.uniform(0.0, 1.5, (h, w, 3)), alpha[..., None]], axis=2)
+    pred = np.concatenate([gt[..., :3] * rng.uniform(0.5, 1.5, (h, w, 3)) + 0.05 * rng.standard_normal((h, w, 3)),
+                           alpha[..., None]], axis=2)
+    pred[5, 6, :3] = 0.0  # a black pixel: their angle is NaN -> 0, still counted
+    pred[6, 7, :3] = -gt[6, 7, :3]  # pointing away: their cos is clipped to 0, 90 degrees
+    mask = alpha > 0
+    out = image_metrics_batch(gt[..., :3][mask], pred[..., :3][mask][None], convention="stylelight")
+    assert out["rmse"][0] == pytest.approx(_their_rmse(pred, gt), rel=1e-12)
+    assert out["si_rmse"][0] == pytest.approx(_their_si_rmse(pred, gt), rel=1e-9)
+    assert out["angular_error"][0] == pytest.approx(_their_angular(pred, gt), rel=1e-9, abs=1e-9)
+    # against the pooled convention: rmse sqrt(3) larger, relative RMSE the same, angles differ (0 and 90 degrees)
+    pooled = image_metrics_batch(gt[..., :3][mask], pred[..., :3][mask][None])
+    assert out["rmse"][0] == pytest.approx(math.sqrt(3) * pooled["rmse"][0], rel=1e-12)
+    assert out["rel_rmse"][0] == pytest.approx(pooled["rel_rmse"][0], rel=1e-12)
+    assert out["truth_rms"] == pytest.approx(math.sqrt(3) * pooled["truth_rms"], rel=1e-12)
+    with pytest.raises(ValueError, match="convention"):
+        image_metrics_batch(gt[..., :3][mask], pred[..., :3][mask][None], convention="cycles")
+
+
+def test_sh_prediction_as_a_map_holds_its_radiance_at_the_texels():
+    from harness.conventions import column_u, row_v, uv_to_direction
+    from harness.render.radiance_sources import SHRadiance
+    from harness.scoring.protocols import sh_environment
+
+    c = np.random.default_rng(2).standard_normal((9, 3))
+    env = sh_environment(c, 16, 8)
+    u, v = np.meshgrid(column_u(16), row_v(8))
+    d = uv_to_direction(u.ravel(), v.ravel())
+    np.testing.assert_allclose(env.bitmap.reshape(-1, 3), SHRadiance(c)(d), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(env.eval(d), SHRadiance(c)(d), rtol=1e-5, atol=1e-6)  # at texels: no blending
 
 
 def test_resize_block_average_and_bilinear():

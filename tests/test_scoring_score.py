@@ -155,7 +155,34 @@ def test_mitsuba_validates_the_references(protocol):
     from harness.scoring.validate import validate_references
 
     p = get_protocol(protocol)
-    env = p.prepare(resize_environment(load_environment("sunset"), 256, 128))
+    env = p.lighting(resize_environment(load_environment("sunset"), 256, 128))
     checks = validate_references(p, env, spp=256, passes=4)
     for sphere, v in checks.items():
         assert abs(v["z"]) < 3.0, (sphere, v)  # agreement within Mitsuba's noise (|z| < 3)
+
+
+def test_stylelight_scores_renders_under_tone_mapped_maps_and_sh_as_a_map(tmp_path):
+    from harness.scoring.protocols import get_protocol, sh_environment
+
+    truth, pred = tmp_path / "truth", tmp_path / "pred"
+    truth.mkdir()
+    pred.mkdir()
+    env = resize_environment(load_environment("studio"), *SMALL)
+    write_exr(truth / "studio.exr", env.bitmap)
+    write_exr(pred / "studio-twice.exr", 2.0 * env.bitmap)  # TonemapHDR's own exposure cancels the factor
+    c = project(env, 2).values
+    _write_json(pred / "studio.json", c)
+    # the same SH written as a map, its negative lobes at 0 as the tone map sets them (the loader refuses them)
+    write_exr(pred / "studio-shmap.exr", np.maximum(sh_environment(c, 256, 128).bitmap, 0.0))
+    result = score(truth, pred, protocol="stylelight", validate=0)
+    rows = {(r["prediction"], r["sphere"]): r for r in result.rows}
+    for sphere in ("diffuse", "ggx", "mirror"):
+        assert rows[("studio-twice.exr", sphere)]["rel_rmse"] < 1e-5
+        sh, as_map = rows[("studio.json", sphere)], rows[("studio-shmap.exr", sphere)]
+        assert sh["rmse"] == pytest.approx(as_map["rmse"], rel=1e-6) and sh["rmse"] > 0
+        assert sh["degree"] == 2 and sh["coefficient_rel_error"] < 1e-3  # (against the 256 x 128 resize)
+    # the truth's rows are in StyleLight's normalisation: truth_rms = sqrt(sum of squares over pixels and RGB / pixels)
+    p = get_protocol("stylelight")
+    r = rows[("studio-twice.exr", "diffuse")]
+    assert r["protocol"] == "stylelight" and r["rmse"] == pytest.approx(r["rel_rmse"] * r["truth_rms"], rel=1e-9)
+    assert p.metric_convention == "stylelight"

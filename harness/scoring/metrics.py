@@ -3,9 +3,10 @@
 Every metric compares a reference image ``truth`` (rendered under the true
 lighting) with an estimate ``estimate`` (rendered under the predicted
 lighting) over the pixels of a mask, with the RGB channels pooled. Images are
-linear radiance [W m^-2 sr^-1] under the ``shbench`` protocol and tone-mapped
-display values in [0, 1] under ``stylelight`` (:mod:`.protocols`); the
-formulas do not change.
+linear radiance [W m^-2 sr^-1] under the ``shbench`` protocol, and renders
+under tone-mapped maps under ``stylelight`` (:mod:`.protocols`), which also
+uses StyleLight's own normalisation of the same formulas
+(:func:`image_metrics_batch`'s ``convention="stylelight"``).
 
 With ``y`` the truth and ``x`` the estimate over the M masked pixels (M x 3
 values):
@@ -132,7 +133,11 @@ def _psnr(mse: np.ndarray, peak: float) -> np.ndarray:
         return np.where(mse > 0, 10.0 * np.log10(peak * peak / np.where(mse > 0, mse, 1.0)), np.inf)
 
 
-def image_metrics_batch(truth, estimates, *, peak: float | None = None) -> dict[str, np.ndarray]:
+CONVENTIONS = ("shbench", "stylelight")
+
+
+def image_metrics_batch(truth, estimates, *, peak: float | None = None,
+                        convention: str = "shbench") -> dict[str, np.ndarray]:
     """Every metric of :data:`METRICS` for P estimates of one truth, vectorised.
 
     Parameters
@@ -143,11 +148,24 @@ def image_metrics_batch(truth, estimates, *, peak: float | None = None) -> dict[
         Masked estimate pixels, the same pixels in the same order.
     peak : float, optional
         PSNR peak; default the truth's largest value (see the module docstring).
+    convention : str
+        ``shbench`` (the module docstring's definitions, RGB pooled) or
+        ``stylelight``: StyleLight's ``evaluation/fast_rmse.py``, where the
+        squared errors summed over pixels *and* channels are divided by the
+        number of pixels (``rmse``, ``si_rmse`` and ``truth_rms`` are sqrt(3)
+        times the pooled ones; ``rel_rmse`` is unchanged), and the angular
+        error is the mean over all M pixels of the angle capped at 90 degrees
+        (their ``arccos(clip(cos, 0, 1))``), a pixel where either vector is
+        zero counting 0 degrees (their ``nan_to_num``). ``psnr`` keeps the
+        per-value MSE (not in their evaluation).
 
     Returns
     -------
-    dict of str to ndarray (P,) float64, plus ``scale`` (the si-RMSE scale s).
+    dict of str to ndarray (P,) float64, plus ``scale`` (the si-RMSE scale s)
+    and ``truth_rms`` (float: the truth's RMS in the same normalisation as ``rmse``).
     """
+    if convention not in CONVENTIONS:
+        raise ValueError(f"convention must be one of {', '.join(CONVENTIONS)}, got {convention!r}")
     y = np.asarray(truth, dtype=np.float64)
     x = np.asarray(estimates, dtype=np.float64)
     if x.ndim == 2:
@@ -156,19 +174,37 @@ def image_metrics_batch(truth, estimates, *, peak: float | None = None) -> dict[
         raise ValueError(f"truth must be (M, 3) and estimates (P, M, 3) over the same pixels, got {y.shape} "
                          f"and {x.shape}")
     n = y.size
+    norm = y.shape[0] if convention == "stylelight" else n  # fast_rmse.py divides by the pixels, not the values
     diff = x - y
-    mse = np.einsum("pmc,pmc->p", diff, diff) / n
-    rms_y = math.sqrt(float(np.sum(y * y)) / n) if n else 0.0
+    sse = np.einsum("pmc,pmc->p", diff, diff)
+    mse = sse / max(norm, 1)
+    rms_y = math.sqrt(float(np.sum(y * y)) / norm) if n else 0.0
     xx = np.einsum("pmc,pmc->p", x, x)
     yx = np.einsum("mc,pmc->p", y, x)
     scale = np.where(xx > 0, yx / np.where(xx > 0, xx, 1.0), 1.0)
     # ||y - s x||^2 = ||y||^2 - 2 s <y, x> + s^2 ||x||^2, computed directly (no cancellation at s = 1)
     residual = x * scale[:, None, None] - y
-    si_mse = np.einsum("pmc,pmc->p", residual, residual) / n
+    si_mse = np.einsum("pmc,pmc->p", residual, residual) / max(norm, 1)
     top = float(y.max()) if (peak is None and n) else (1.0 if peak is None else float(peak))
+    if convention == "stylelight":
+        angular = _angular_capped(y[None], x)
+    else:
+        angular = _angular(y[None], x)
     return {"rmse": np.sqrt(mse), "rel_rmse": np.sqrt(mse) / rms_y if rms_y > 0 else np.full(mse.shape, np.nan),
-            "si_rmse": np.sqrt(si_mse), "angular_error": _angular(y[None], x), "psnr": _psnr(mse, top),
-            "scale": scale}
+            "si_rmse": np.sqrt(si_mse), "angular_error": angular, "psnr": _psnr(sse / max(n, 1), top),
+            "scale": scale, "truth_rms": rms_y}
+
+
+def _angular_capped(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(P,) StyleLight's angular error: mean over all pixels of min(angle, 90°), undefined pixels 0° [degrees]."""
+    y = np.broadcast_to(y, x.shape)
+    cross = np.cross(x, y)
+    sin = np.sqrt(np.einsum("pmc,pmc->pm", cross, cross))
+    cos = np.einsum("pmc,pmc->pm", x, y)
+    defined = (np.einsum("pmc,pmc->pm", x, x) > 0) & (np.einsum("pmc,pmc->pm", y, y) > 0)
+    angle = np.minimum(np.degrees(np.arctan2(sin, cos)), 90.0)
+    m = max(x.shape[1], 1)
+    return np.where(defined, angle, 0.0).sum(axis=1) / m
 
 
 @dataclass(frozen=True)

@@ -89,14 +89,14 @@ _SETUPS: dict = {}
 
 
 def sphere_setup(protocol, *, subpixel: int | None = None) -> SphereSetup:
-    """The protocol's traced sphere (memoised per scene, resolution and sub-samples)."""
+    """The protocol's traced sphere (memoised per scene, camera, resolution and sub-samples)."""
     from ..render.gbuffer import build_gbuffer
-    from ..scene import build_assets, load_scene
+    from ..scene import build_assets
 
     s = int(subpixel or protocol.subpixel)
-    key = (protocol.scene, protocol.resolution, s)
+    key = (protocol.scene, protocol.resolution, s, protocol.camera)
     if key not in _SETUPS:
-        spec = load_scene(protocol.scene).with_resolution(protocol.resolution, protocol.resolution)
+        spec = protocol.scene_spec()
         assets = build_assets(spec)
         gbuffer = build_gbuffer(assets, subpixel=s)
         normals = gbuffer.normals.reshape(-1, 3).astype(np.float64)
@@ -174,27 +174,88 @@ def principled_radiance(spec: dict, radiance, normals, wo, *, grid: int, refine:
     return integrate(spec, diffuse) - integrate(dark, diffuse) + integrate(dark, glossy)
 
 
+ALBEDO_NODES = 1025  # theta nodes of the narrow lobe's albedo table, 0 to 90 degrees
+ALBEDO_SIDE = 32  # a fixed stratified grid of ALBEDO_SIDE^2 bsdf.sample points per node
+
+_ALBEDOS: dict = {}
+
+
+def _sampled_albedo(bsdf, mu: np.ndarray, side: int) -> np.ndarray:
+    """(K, 3) mean of Mitsuba's ``bsdf.sample`` weights at cos(theta_o) = ``mu``, a fixed side x side grid."""
+    import drjit as dr
+    import mitsuba as mi
+
+    from .. import backend
+    from ..render.lobe_rules import _surface, _to_numpy
+
+    m = backend.array_types()
+    k, s = mu.size, side * side
+    wo = np.stack([np.sqrt(np.clip(1.0 - mu * mu, 0.0, 1.0)), np.zeros_like(mu), mu], axis=1)
+    _, si = _surface(np.repeat(np.array([[0.0, 0.0, 1.0]]), k * s, axis=0), np.repeat(wo, s, axis=0))
+    g = (np.arange(side) + 0.5) / side
+    a, b = np.meshgrid(g, g, indexing="ij")
+    sample2 = mi.Point2f(backend.aligned(np.tile(np.stack([a.ravel(), b.ravel()]), (1, k)), np.float32))
+    _, weight = bsdf.sample(mi.BSDFContext(), si, dr.full(m.Float, 0.5, k * s), sample2)
+    w = _to_numpy(weight, k * s)
+    return np.where(np.isfinite(w), w, 0.0).reshape(k, s, 3).mean(axis=1)
+
+
+def principled_albedo(spec: dict):
+    """(theta nodes (K,), albedo (K, 3), its error estimate (K, 3)) of a narrow principled lobe, memoised.
+
+    The directional albedo rho(theta_o) is the mean of Mitsuba's own
+    ``bsdf.sample`` weights (f cos / pdf: unbiased for the albedo, nearly
+    constant for a lobe this narrow) over a fixed stratified grid of
+    :data:`ALBEDO_SIDE` squared points, at :data:`ALBEDO_NODES` angles. The error
+    estimate per node is the difference to the grid of half the side plus the
+    difference between the linear interpolation at the interval's midpoint
+    and the value computed there.
+    """
+    import json
+
+    import mitsuba as mi
+
+    from .. import backend
+
+    key = json.dumps(_jsonable(spec), sort_keys=True)
+    if key not in _ALBEDOS:
+        backend.ensure_variant()
+        bsdf = mi.load_dict(spec)
+        theta = np.linspace(0.0, 0.5 * math.pi, ALBEDO_NODES)
+        rho = _sampled_albedo(bsdf, np.cos(theta), ALBEDO_SIDE)
+        coarse = _sampled_albedo(bsdf, np.cos(theta), ALBEDO_SIDE // 2)
+        mid = _sampled_albedo(bsdf, np.cos(0.5 * (theta[1:] + theta[:-1])), ALBEDO_SIDE)
+        gap = np.abs(0.5 * (rho[1:] + rho[:-1]) - mid)
+        err = np.abs(rho - coarse)
+        err[1:] += gap
+        err[:-1] += gap
+        _ALBEDOS[key] = (theta, rho, err)
+    return _ALBEDOS[key]
+
+
 def narrow_lobe_pixels(setup: SphereSetup, spec: dict, source):
     """(pixels, stated accuracy, method) of a principled lobe narrower than :data:`NARROW_ALPHA`: rho(wo) L(r).
 
     Mitsuba's ``principled`` clamps alpha at 0.001 (roughness 0 is not a
     delta there, as it is in Cycles). A lobe that narrow sees the radiance at
     the mirror direction ``r = reflect(wo, n)``: ``I = rho(wo) L(r)``, with
-    ``rho(wo)`` the lobe's own directional albedo (:func:`principled_radiance`
-    under a constant unit radiance, where its grid rule is smooth). The stated
-    accuracy is :data:`ACCURACY_SAFETY` times the relative RMS of
-    ``rho (mean_k L(r_k) - L(r))`` over the sub-samples, ``r_k`` the four
-    directions alpha away from r along the tangent axes: the variation of the
-    radiance across the lobe.
+    ``rho(wo)`` the lobe's own directional albedo (:func:`principled_albedo`,
+    interpolated linearly in theta_o). The stated accuracy is
+    :data:`ACCURACY_SAFETY` times the relative RMS of the sum of two parts
+    over the sub-samples: ``rho (mean_k L(r_k) - L(r))``, ``r_k`` the four
+    directions alpha away from r along the tangent axes (the variation of
+    the radiance across the lobe), and the albedo's own error estimate times
+    ``L(r)``.
     """
     from ..render import glossy_reference as gr
 
     radiance = gr.as_radiance(source)
-    unit = np.zeros((1, 3))
-    unit[0] = math.sqrt(4.0 * math.pi)  # c_00 Y_00 = 1 in every channel
-    rho = principled_radiance(spec, gr.SHRadiance(unit), setup.normals, setup.wo, grid=START_GRID, refine=1)
     n, w = setup.normals, setup.wo
     cos = np.sum(n * w, axis=1, keepdims=True)
+    theta, table, table_err = principled_albedo(spec)
+    angle = np.arccos(np.clip(cos[:, 0], 0.0, 1.0))
+    rho = np.stack([np.interp(angle, theta, table[:, c]) for c in range(3)], axis=1)
+    rho_err = np.stack([np.interp(angle, theta, table_err[:, c]) for c in range(3)], axis=1)
     r = 2.0 * cos * n - w
     r /= np.linalg.norm(r, axis=1, keepdims=True)
     front = cos > 0
@@ -211,7 +272,8 @@ def narrow_lobe_pixels(setup: SphereSetup, spec: dict, source):
         spread += radiance(d / np.linalg.norm(d, axis=1, keepdims=True))
     spread = np.where(front, spread / 4.0, 0.0)
     pixels = setup.pixel_mean(values)
-    accuracy = ACCURACY_SAFETY * _rel_rmse(setup.pixel_mean(rho * (spread - centre)) + pixels, pixels)
+    error = np.abs(rho * (spread - centre)) + rho_err * np.abs(centre)
+    accuracy = ACCURACY_SAFETY * _rel_rmse(setup.pixel_mean(error) + pixels, pixels)
     return pixels, float(accuracy), f"narrow-lobe/principled/alpha{alpha:g}"
 
 

@@ -12,7 +12,8 @@ Rows (:data:`COLUMNS`, one per prediction and sphere): identity (truth,
 prediction, kind, convention, degree, protocol, sphere, material), the
 metrics of :mod:`harness.scoring.metrics` on the values the protocol compares
 (linear HDR, or tone-mapped), ``si_scale`` (the closed-form scale),
-``truth_rms`` and ``truth_peak`` (the truth image's RMS and PSNR peak),
+``truth_rms`` and ``truth_peak`` (the truth image's RMS, in the normalisation of
+the protocol's ``rmse``, and its PSNR peak),
 ``reference_accuracy`` (the larger of the two images' stated relative
 accuracies: the resolution of the score; an error at or below it is written
 as a bound) and, for SH predictions, ``irradiance_l2_rel_rmse`` (the
@@ -93,9 +94,9 @@ def score_group(group: TruthGroup, units, config: ScoreConfig):
     setup = sphere_setup(protocol)
     t0 = time.perf_counter()
     truth_env = load_latlong(group.truth.path, name=group.truth.stem)
-    scene_env = protocol.prepare(truth_env)
-    truth_images = {s.name: cached_sphere_image(setup, s, scene_env) for s in protocol.spheres}
-    truth_display = {name: protocol.display(img.pixels) for name, img in truth_images.items()}
+    scene_env = protocol.prepare(truth_env)  # linear: the projection and the diagnosis
+    lit_env = protocol.lighting(truth_env)  # what the spheres are rendered under (tone-mapped where it says so)
+    truth_images = {s.name: cached_sphere_image(setup, s, lit_env) for s in protocol.spheres}
     truth_seconds = time.perf_counter() - t0
     loaded, errors = [], []
     for p in units:
@@ -112,12 +113,23 @@ def score_group(group: TruthGroup, units, config: ScoreConfig):
     rows, bands, diagnoses, done = [], [], [], []
     for p, prediction in loaded:
         if hasattr(prediction, "bitmap"):
-            env = protocol.prepare(prediction)
+            env = protocol.lighting(prediction)
             images = {s.name: cached_sphere_image(setup, s, env) for s in protocol.spheres}
             pixels = {k: v.pixels for k, v in images.items()}
             accuracy = {k: v.accuracy for k, v in images.items()}
             extra = {}
             degree, convention = None, ""
+        elif protocol.sh_as_map:  # a tone map is not linear in the lighting: the SH radiance as a map first
+            c = prediction.values
+            degree, convention = prediction.degree, prediction.convention
+            env = protocol.sh_lighting(c)
+            images = {s.name: cached_sphere_image(setup, s, env) for s in protocol.spheres}
+            pixels = {k: v.pixels for k, v in images.items()}
+            accuracy = {k: v.accuracy for k, v in images.items()}
+            extra, band_rows = _sh_extras(p, c, projection, setup, protocol, transfers)
+            bands.extend(band_rows)
+            if p.name in group.diagnose:
+                diagnoses.append(_diagnose(p, c, projection, scene_env, convention))
         else:
             c = prediction.values
             degree, convention = prediction.degree, prediction.convention
@@ -136,12 +148,12 @@ def score_group(group: TruthGroup, units, config: ScoreConfig):
     for s in protocol.spheres:  # every prediction of the sphere at once
         if not done:
             break
-        y = truth_display[s.name]
-        x = np.stack([protocol.display(item[1][s.name]) for item in done])
-        values = metrics_module.image_metrics_batch(y, x, peak=protocol.psnr_peak)
+        y = np.asarray(truth_images[s.name].pixels, np.float64)
+        x = np.stack([np.asarray(item[1][s.name], np.float64) for item in done])
+        values = metrics_module.image_metrics_batch(y, x, convention=protocol.metric_convention)
         truth_acc = max(float(truth_images[s.name].accuracy), FLOAT32_RESOLUTION)
-        truth_rms = float(np.sqrt(np.mean(y * y)))
-        truth_peak = float(y.max()) if protocol.psnr_peak is None else float(protocol.psnr_peak)
+        truth_rms = float(values["truth_rms"])  # in the normalisation of the protocol's rmse
+        truth_peak = float(y.max()) if y.size else 0.0
         for i, (p, pixels, accuracy, extra, degree, convention) in enumerate(done):
             a = float(accuracy[s.name])
             pred_acc = max(a if math.isfinite(a) else 0.0, FLOAT32_RESOLUTION)
@@ -158,7 +170,7 @@ def score_group(group: TruthGroup, units, config: ScoreConfig):
     if group.validate:
         from .validate import validate_references
 
-        info["validation"] = validate_references(protocol, scene_env, spp=config.validate_spp,
+        info["validation"] = validate_references(protocol, lit_env, spp=config.validate_spp,
                                                  passes=config.validate_passes, subpixel=config.validate_subpixel)
     yield {"rows": rows, "bands": bands, "truth": info, "diagnoses": diagnoses, "errors": errors}
 

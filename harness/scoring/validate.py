@@ -25,11 +25,11 @@ def mitsuba_sphere(protocol, sphere, env, *, spp: int, passes: int):
     import mitsuba as mi
 
     from .. import backend
-    from ..scene import build_assets, load_scene
+    from ..scene import build_assets
     from ..scene.build import environment_to_world, mitsuba_sensor, mitsuba_shape
 
     backend.ensure_variant()
-    spec = load_scene(protocol.scene).with_resolution(protocol.resolution, protocol.resolution)
+    spec = protocol.scene_spec()
     assets = build_assets(spec)
     shape = mitsuba_shape(assets)
     if not isinstance(shape, dict):
