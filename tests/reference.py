@@ -47,3 +47,71 @@ def brute_force_projection(env, degree: int, gauss_points: int = 3, chunk_rows: 
         values = env.eval(world) * weight[:, None]
         out += sh_basis(world, degree).T @ values
     return out
+
+
+def brute_force_bsdf_sum(env, material: dict, normals, wo, gauss_points: int = 3, chunk: int = 1 << 16,
+                         components=(None,)) -> np.ndarray:
+    """int L(w) f cos(w) dw (N, 3) at N points: every cell's Gauss nodes, one by one, Mitsuba's ``bsdf.eval``.
+
+    The cells' nodes come from the bitmap in float64 (its own bilinear
+    interpolation times sin(theta), ``gauss_points`` per side); each is a point
+    of its own (no merging, no cut), summed in float32 chunks of ``chunk``
+    points added in float64. ``components``: Mitsuba BSDF components summed
+    (None: the whole BSDF).
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    from harness import backend
+
+    backend.ensure_variant()
+    m = backend.array_types()
+    b = np.asarray(env.bitmap, np.float64)
+    height, width = b.shape[:2]
+    t, w = np.polynomial.legendre.leggauss(gauss_points)
+    t, w = 0.5 * (t + 1), 0.5 * w
+    delta = np.pi / (height - 1)
+    j, i, a, c = np.meshgrid(np.arange(height - 1), np.arange(width), np.arange(gauss_points),
+                             np.arange(gauss_points), indexing="ij")
+    fy, fx = t[a], t[c]
+    i1 = (i + 1) % width
+    value = ((b[j, i] * ((1 - fx) * (1 - fy))[..., None] + b[j, i1] * (fx * (1 - fy))[..., None]
+              + b[j + 1, i] * ((1 - fx) * fy)[..., None] + b[j + 1, i1] * (fx * fy)[..., None]))
+    theta = (j + fy) * delta
+    local = cv.uv_to_direction((i + 0.5 + fx) / width, theta / np.pi)
+    weight = value * (w[a] * w[c] * np.sin(theta) * delta * 2 * np.pi / width)[..., None]
+    directions = local.reshape(-1, 3) @ np.asarray(env.to_world, np.float64).T
+    weight = weight.reshape(-1, 3)
+    n = np.asarray(normals, np.float64).reshape(-1, 3)
+    v = np.asarray(wo, np.float64).reshape(-1, 3)
+    bsdf = mi.load_dict(material)
+    frame = mi.Frame3f(mi.Vector3f(np.ascontiguousarray(n.T, np.float32)))
+    si = dr.zeros(mi.SurfaceInteraction3f, n.shape[0])
+    si.wi = frame.to_local(mi.Vector3f(np.ascontiguousarray(v.T, np.float32)))
+    si.sh_frame = frame
+    out = np.zeros((n.shape[0], 3))
+    for component in components:
+        ctx = mi.BSDFContext()
+        if component is not None:
+            ctx.component = component
+        for start in range(0, directions.shape[0], chunk):
+            d = np.zeros((chunk, 3))
+            d[:, 2] = 1.0
+            wt = np.zeros((chunk, 3))
+            k = min(chunk, directions.shape[0] - start)
+            d[:k], wt[:k] = directions[start:start + k], weight[start:start + k]
+            dd = m.Float(np.ascontiguousarray(d.ravel(), np.float32))
+            ww = m.Float(np.ascontiguousarray(wt.ravel(), np.float32))
+
+            def body(p, acc):
+                wi = frame.to_local(mi.Vector3f(*(dr.gather(m.Float, dd, 3 * p + q) for q in range(3))))
+                f = bsdf.eval(ctx, si, wi)
+                wq = mi.Vector3f(*(dr.gather(m.Float, ww, 3 * p + q) for q in range(3)))
+                ok = (si.wi.z > 0) & (wi.z > 0)
+                return p + 1, dr.select(ok, dr.fma(mi.Vector3f(f.x, f.y, f.z), wq, acc), acc)
+
+            _, acc = dr.while_loop((dr.zeros(m.UInt32, n.shape[0]), dr.zeros(mi.Vector3f, n.shape[0])),
+                                   lambda p, acc: p < chunk, body)
+            dr.eval(acc)
+            out += np.asarray(acc, np.float64).T
+    return out

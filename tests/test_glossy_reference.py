@@ -225,34 +225,70 @@ def test_sh_radiance_is_the_sh_basis_sum(variant):
     assert _rel_rmse(got, sh_basis(d, 6) @ coefficients) < 1e-5
 
 
-def test_split_into_smooth_and_bright_parts_is_exact_and_the_bright_points_carry_its_power(variant):
-    env = load_environment("city")
-    for block in (1, 4):
-        residual, bright = gr.BitmapRadiance(env).split(block)
-        assert np.array_equal(residual.env.bitmap + bright.hot, env.bitmap)
-        assert np.all((residual.env.bitmap == 0) | (bright.hot == 0))
-        exact = np.einsum("j,jwc->c", texel_solid_angles(env.height, env.width), bright.hot.astype(np.float64))
-        for merge in (1, block):
-            _, weights = bright.points(merge, 4)
-            # the cells' Gauss rule integrates bilinear x sin(theta) to O(texel^4)
-            assert np.allclose(weights.sum(axis=0), exact, rtol=1e-6)
+def test_light_tree_keeps_the_maps_power_at_every_level_and_its_skips_are_subtree_sizes(variant):
+    from harness.render.light_cuts import LightTree, _subtree_sizes
 
-
-@pytest.mark.parametrize("width", [0.1, 0.5])
-def test_quadtree_points_keep_the_power_and_meet_the_tolerance_within_the_budget(variant, width):
-    env = load_environment("studio")
-    part = gr.BrightPart(env.bitmap, env.to_world)
+    env = _environment("studio", True)
+    tree = LightTree(env.bitmap, env.to_world, gr.cell_nodes(env.height))
+    a, b, skip, _, _ = tree._packed
+    sizes = _subtree_sizes(tree.depth)
+    span = skip.astype(np.int64) - np.arange(tree.nodes)
+    assert set(np.unique(span)) <= set(sizes)
     exact = np.einsum("j,jwc->c", texel_solid_angles(env.height, env.width), env.bitmap.astype(np.float64))
-    for tolerance, budget in ((0.05, 2048), (0.0125, 8192), (1e-6, 512)):
-        directions, weights, indicator = part.adaptive_points(width, tolerance, budget)
-        assert directions.shape[0] <= budget
-        assert np.allclose(np.linalg.norm(directions, axis=1), 1.0)
-        # merging moves weight between points, never loses it: the cells' midpoint rule is O(texel^2)
-        assert np.allclose(weights.sum(axis=0), exact, rtol=1e-4)
-        if directions.shape[0] < budget:
-            assert indicator <= tolerance
-    # a budget too small for the tolerance: it takes all the points it may, and says what it reached
-    assert part.adaptive_points(width, 1e-6, 512)[2] > 1e-6
+    for level, size in enumerate(sizes):
+        # the cells' midpoint rule against the texels' solid angles: O(texel^2)
+        assert np.allclose(b[span == size, :3].astype(np.float64).sum(axis=0), exact, rtol=1e-4), level
+    assert np.allclose(np.linalg.norm(a[:, :3], axis=1), 1.0, atol=1e-6)
+    assert np.all(a[:, 3] >= 0)
+
+
+def test_a_cut_with_no_threshold_is_every_cell_summed_one_by_one(variant):
+    """Threshold 0 opens every block: the cut is then the sum over the cells, the brute force of tests/reference.py.
+
+    The normals are the map's pole and its rows near the equator are black, so
+    that no lit cell straddles the horizon (where the cut uses its ramp, not the
+    cell's midpoint).
+    """
+    import mitsuba as mi
+
+    from harness.envmap.environment import Environment
+    from harness.render.light_cuts import LightTree, cut_sum
+    from harness.render.lobe_rules import _surface, _to_numpy
+    from reference import brute_force_bsdf_sum
+
+    rng = np.random.default_rng(7)
+    bitmap = rng.gamma(0.5, 1.0, size=(33, 64, 3)).astype(np.float32)
+    bitmap[6, 20] = 500.0
+    bitmap[13:21] = 0.0  # theta 73-112 degrees: the cells touching the equator are black
+    env = Environment(bitmap, np.eye(3), "small", "test")
+    n = np.tile([0.0, 1.0, 0.0], (64, 1))
+    wo = _views(n, 4)
+    material = ggx(0.3)
+    tree = LightTree(env.bitmap, env.to_world, 1)
+    frame, si = _surface(n, wo)
+    axis = frame.to_world(mi.reflect(si.wi))
+    got = _to_numpy(cut_sum(mi.load_dict(material), mi.BSDFContext(), frame, si, axis, 0.3, tree, 0.0), n.shape[0])
+    exact = brute_force_bsdf_sum(env, material, n, wo, gauss_points=1)
+    assert _rel_rmse(got, exact) < 1e-6
+
+
+@pytest.mark.parametrize("envmap,material", [("forest", ggx(0.05)), ("courtyard", ggx(0.2)), ("city", ggx(0.7)),
+                                             ("sunset", plastic(0.2))])
+def test_the_cut_is_within_its_stated_accuracy_of_the_cells_summed_one_by_one(variant, envmap, material):
+    """Sphere sub-samples (a grazing rim included): the rule against 3 x 3 Gauss nodes per cell, each a point."""
+    from reference import brute_force_bsdf_sum
+
+    spec = load_scene("sphere").with_resolution(16)
+    assets = build_assets(spec)
+    gbuffer = build_gbuffer(assets, subpixel=1)
+    env = load_environment(envmap)
+    ref = gr.glossy_reference_image(gbuffer, env, material, eye=gr.camera_origin(assets), check_samples=10 ** 6)
+    n = gbuffer.normals.reshape(-1, 3).astype(np.float64)
+    wo = gr.view_directions(gbuffer, gr.camera_origin(assets)).reshape(-1, 3)
+    components = (0, 1) if material["type"] == "roughplastic" else (None,)
+    exact = brute_force_bsdf_sum(env, material, n, wo, components=components)
+    true_error = _rel_rmse(ref.pixels, exact)
+    assert true_error <= ref.accuracy_rel_rmse <= 2e-3, (true_error, ref.accuracy_rel_rmse)
 
 
 def test_sh_source_reproduces_the_bitmap_it_was_sampled_from(variant):
@@ -285,14 +321,20 @@ def test_a_plain_callable_radiance_is_integrated_like_the_traced_one(variant):
 
 
 def test_constant_sh_radiance_gives_the_constant_maps_furnace(variant):
+    """L = 1 as SH (the lobe grid) and as a bitmap (the cut): both the DFG table's directional albedo."""
+    dfg = pytest.importorskip("harness.materials.dfg")
     n = _directions(256)
     wo = _views(n)
     c = np.zeros((9, 3))
     c[0] = math.sqrt(4 * math.pi)  # L = 1
-    for material in (ggx(0.3), MIRROR):
-        a = gr.glossy_radiance(material, synthetic.constant(1.0), n, wo)
-        b = gr.glossy_radiance(material, gr.SHRadiance(c), n, wo)
-        assert _rel_rmse(b, a) < 1e-5
+    exact = dfg.directional_albedo(np.sum(n * wo, axis=1), 0.3)
+    a = gr.glossy_radiance(ggx(0.3), synthetic.constant(1.0), n, wo, refine=1)[:, 0]
+    b = gr.glossy_radiance(ggx(0.3), gr.SHRadiance(c), n, wo, refine=1)[:, 0]
+    # measured: the cut 3.4e-5 and the 32^2 grid 6.8e-5 RMS off (the grid's worst at grazing views)
+    assert _rel_rmse(a, exact) < 2e-4
+    assert _rel_rmse(b, exact) < 2e-4
+    mirror = [gr.glossy_radiance(MIRROR, source, n, wo) for source in (synthetic.constant(1.0), gr.SHRadiance(c))]
+    assert _rel_rmse(mirror[1], mirror[0]) < 1e-5
 
 
 def test_stated_accuracy_bounds_the_true_error_of_a_sphere_image(variant):

@@ -45,52 +45,46 @@ Method
 A BSDF is integrated component by component (Mitsuba's
 ``BSDFContext.component``: a ``roughplastic`` is its GGX coat plus its
 diffuse base with internal scattering, and the two evaluations add up to the
-whole), each with one of two fixed rules (:func:`plan`):
+whole), each by the rule :func:`plan` gives it:
 
-* **"map"** -- for lobes wide against a texel (a diffuse base; GGX from
-  alpha ~0.4 on the bundled 1024 x 512 maps): the whole map as weighted
-  directions. Every bilinear cell between four samples is integrated by a
-  Gauss rule in (u, theta) (``L sin(theta) dtheta dphi``; its midpoint on
-  maps of 512 rows or more, :func:`cell_nodes`); the nodes are merged
-  by a quadtree (:meth:`BrightPart.adaptive_points`) into blocks, each one
-  point at the luminance-weighted mean direction carrying the block's RGB
-  weight, so that the integral is ``sum_k weight_k f cos(d_k)``. A merged
-  point is exact for a BRDF linear over its block; the error indicator is
-  the power-weighted ``(block size / lobe width)^2``, and the tree refines
-  the bright regions (a sun stays cells, a dim sky becomes 20-degree blocks)
-  until its mean is :data:`MERGE_TOLERANCE`, within :data:`MAP_POINTS` points.
-* **"lobe"** -- for narrow lobes: the map is split exactly, ``B = B_rest +
-  B_bright`` (:meth:`BitmapRadiance.split`; the lookup is linear in the
-  bitmap), the bright texels (above :data:`BRIGHT_FACTOR` times the
-  mean) as merged points as above (:data:`BRIGHT_TOLERANCE`,
-  :data:`BRIGHT_POINTS`), and ``L_rest`` on a product grid in the GGX
-  half-vector warp: azimuth phi by the midpoint rule (periodic), and
-  Gauss-Legendre in x with ``t = t_max(phi) (1 - (1 - x)^3)``, t the CDF of
-  ``D(m) cos(theta_m)`` and ``t_max(phi)`` the half-vector tilt whose
-  reflection of ``wo`` meets the horizon (closed form), so that the grid
-  covers exactly the directions above the horizon and crowds where
-  ``G1(wi)`` falls to 0. Weights are ``f cos`` over the warp's density. SH
-  sources take this grid alone (a diffuse base: the uniform grid in
-  (phi, cos theta)).
+* **"cut"** -- a bitmap: its bilinear cells integrated exactly into a
+  quadtree of blocks (each one point at its luminance-weighted mean direction
+  with its RGB power), walked by every sub-sample down to its own cut
+  (:mod:`harness.render.light_cuts`): a block is taken as its four children's
+  sum, extrapolated by their difference to its centre, unless that difference
+  exceeds :data:`CUT_EPSILON` times the sub-sample's first estimate, the block
+  straddles the horizon with as much in it, or it lies within two lobe widths
+  of the lobe's axis (the reflection of ``wo``; the normal for a diffuse lobe)
+  and is wider than a quarter of the lobe. The texture under a narrow lobe is
+  so resolved to its cells, and a sun to its texels, at a few thousand BSDF
+  evaluations per sub-sample.
+* **"grid"** -- an SH radiance or a plain callable (smooth, or not a bitmap):
+  a product grid in the GGX half-vector warp: azimuth phi by the midpoint rule
+  (periodic), and Gauss-Legendre in x with ``t = t_max(phi) (1 - (1 - x)^3)``,
+  t the CDF of ``D(m) cos(theta_m)`` and ``t_max(phi)`` the half-vector tilt
+  whose reflection of ``wo`` meets the horizon (closed form), so that the grid
+  covers exactly the directions above the horizon and crowds where ``G1(wi)``
+  falls to 0 (:mod:`harness.render.lobe_rules`). Weights are ``f cos`` over
+  the warp's density; a diffuse base takes the uniform grid in (phi, cos theta).
 
 The mirror (``conductor``): ``F(wo) L(reflect(wo, n))`` per sub-sample, ``F``
 from Mitsuba's ``bsdf.sample`` (1 for ``material = "none"``).
 
 One Dr.Jit kernel per component and chunk of sub-samples: the lanes are the
-sub-samples, symbolic loops walk the grid and the points, accumulating RGB.
+sub-samples, symbolic loops walk the tree or the grid, accumulating RGB.
 
 Own accuracy
 ------------
 ``accuracy_rel_rmse`` is :data:`ACCURACY_SAFETY` times the relative RMS
 difference of the pixels of about :data:`CHECK_SAMPLES` sub-samples (evenly
-strided pixels) between the rule and its refinement (twice the grid points
-per side, a quarter of the tolerance with four times the points: blocks half
-the size); while it exceeds ``target_accuracy`` (:data:`TARGET_ACCURACY`)
-the image is recomputed one refinement finer (at most :data:`MAX_REFINE`).
-The mirror's is its float32 lookup against the float64 one.
-
-The factor 4 is the largest ratio of the true error to that difference measured on the bundled
-maps (docs/performance.md has the figures).
+strided pixels) between the rule and its refinement (a quarter of the cut's
+threshold with every cell it reaches split into 2 x 2 points of its own, or
+twice the grid points per side); while it exceeds ``target_accuracy``
+(:data:`TARGET_ACCURACY`) the image is recomputed one refinement finer (at
+most :data:`MAX_REFINE`). The mirror's is its float32 lookup against the
+float64 one. Measured against the cells' 3 x 3 Gauss nodes summed one by one
+(docs/performance.md has the figures), the stated accuracy bounded the true
+error on the bundled maps.
 
 Neither rule is the pixel's box-filter integral where the reflected image
 varies fast within a pixel (a mirror, a sun's highlight at low alpha): like
@@ -108,38 +102,25 @@ import numpy as np
 
 from .. import backend
 
-__all__ = ["BitmapRadiance", "BrightPart", "GlossyReferenceImage", "Lobe", "SHRadiance", "as_radiance", "bsdf_dict",
+__all__ = ["BitmapRadiance", "GlossyReferenceImage", "Lobe", "SHRadiance", "as_radiance", "bsdf_dict",
            "cached_glossy_reference_image", "camera_origin", "glossy_radiance", "glossy_reference_image", "lobe_grid",
            "lobes", "view_directions"]
 
-# points per side of the rough materials' grids to start from
+# points per side of the grid rule (SH and callable sources)
 DEFAULT_GRID = 16
-# refinements the accuracy check may add (each doubles the grid per side and halves the bright blocks)
+# the cut's threshold: a block is opened while its children and centre differ by more than this times the
+# sub-sample's first estimate (light_cuts.cut_sum); each refinement divides it by 4
+CUT_EPSILON = 1e-5
+# refinements the accuracy check may add
 MAX_REFINE = 1
 # sub-samples re-run one refinement finer to state the accuracy
 CHECK_SAMPLES = 1024
-# the stated accuracy is this many times the difference to the next refinement: measured on 64^2 sphere
-# images (5 bundled maps x GGX 0.1, 0.5, plastic 0.1, 0.5; truth: two refinements finer) the true error
-# was 1.1-1.9 times the difference, and 3.7 times on courtyard's plastic at alpha 0.1
+# the stated accuracy is this many times the difference to the next refinement
 ACCURACY_SAFETY = 4.0
 # the image is refined (up to MAX_REFINE times) while its stated accuracy is above this; a caller judging
 # smaller errors passes its own target
 TARGET_ACCURACY = 5e-3
 SAMPLE_CHUNK = 1 << 16
-# quadtree merging of the cells into block points (BrightPart.adaptive_points): the power-weighted mean
-# of (block size / lobe width)^2 over the points is at most MERGE_TOLERANCE (measured: uniform blocks of
-# 16 texels at alpha 0.5 on city, 0.038, gave a relative error of 6e-4)
-MERGE_TOLERANCE = 0.05
-# the same for the "lobe" rule's bright part: a narrow lobe's error grows faster with the block (measured:
-# studio at alpha 0.1, 0.05 left 2.6e-2 where 0.01 left 1e-3)
-BRIGHT_TOLERANCE = 0.01
-# points of the "map" rule (the whole map) and of the "lobe" rule's bright part
-MAP_POINTS = 2048
-BRIGHT_POINTS = 2048
-# the largest gain of the quadtree over uniform blocks that plan() expects (it skips the whole map's tree
-# for lobes too narrow even then; measured: studio at alpha 0.5 met the tolerance at 1127 points where
-# uniform blocks would have needed 40 times more)
-MAP_GAIN = 30.0
 # the largest angle [rad] between the Gauss points of a bitmap's cells (cell_nodes): a 512-row map's cell
 MAX_NODE_SPACING = math.pi / 511
 
@@ -149,7 +130,7 @@ SMOOTH_TYPES = ("conductor",)
 
 # --------------------------------------------------------------------------- radiance sources
 
-from .radiance_sources import BRIGHT_FACTOR, BitmapRadiance, BrightPart, SHRadiance, as_radiance  # noqa: E402
+from .radiance_sources import BitmapRadiance, SHRadiance, as_radiance  # noqa: E402
 
 
 # --------------------------------------------------------------------------- materials
@@ -176,29 +157,27 @@ def bsdf_dict(material) -> dict:
     return dict(material)
 
 
-def _distribution(material: dict):
-    """Mitsuba's microfacet distribution of ``material`` (only its ``eval``, D(m), is used)."""
-    import mitsuba as mi
-
-    kind = mi.MicrofacetType.GGX if material.get("distribution", "beckmann") == "ggx" else mi.MicrofacetType.Beckmann
-    return mi.MicrofacetDistribution(kind, float(material.get("alpha", 0.1)), False)
-
-
 # --------------------------------------------------------------------------- kernel
 
+from .light_cuts import LightTree, cut_sum  # noqa: E402
 from .lobe_rules import Lobe, _surface, _to_numpy, lobe_grid  # noqa: E402
 
 
-def _lobe_sum(bsdf, lobe: Lobe, radiance, points, normals: np.ndarray, wo: np.ndarray, grid: int) -> np.ndarray:
-    """One component's I (N, 3) float64 at sub-samples with world normals and view directions (N, 3).
+def _component_context(lobe: Lobe):
+    import mitsuba as mi
 
-    ``radiance`` (``eval_dr``, or None) is integrated on a ``grid`` x ``grid``
-    product rule: s (midpoint, periodic) is the azimuth; x (Gauss-Legendre) is,
-    for a glossy lobe, ``t = t_max(phi) r(x)`` with t the CDF of D(m) cos(theta_m)
-    (:func:`_half_vector`), t_max the horizon of reflect(wo, m) (:func:`_horizon_cdf`)
-    and r (:func:`_stretch`) crowding nodes where G1(wi) falls to 0 at the horizon;
-    for a diffuse lobe, x = cos(theta_i). ``points`` = (directions, weights,
-    K): Dr.Jit Floats of K x 3 (or None), added as ``sum_k weight_k f cos(d_k)``.
+    ctx = mi.BSDFContext()
+    if lobe.component is not None:
+        ctx.component = int(lobe.component)
+    return ctx
+
+
+def _grid_sum(bsdf, lobe: Lobe, radiance, normals: np.ndarray, wo: np.ndarray, grid: int) -> np.ndarray:
+    """One component's I (N, 3) float64 on the ``grid`` x ``grid`` rule (:func:`harness.render.lobe_rules.lobe_grid`).
+
+    ``normals``, ``wo``: world normals and view directions (N, 3) of the
+    sub-samples; ``radiance`` a traced source (``eval_dr``) or a plain callable
+    of numpy directions (one kernel and one call per grid point).
     """
     import drjit as dr
     import mitsuba as mi
@@ -206,48 +185,35 @@ def _lobe_sum(bsdf, lobe: Lobe, radiance, points, normals: np.ndarray, wo: np.nd
     m = backend.array_types()
     count = normals.shape[0]
     frame, si = _surface(normals, wo)
-    ctx = mi.BSDFContext()
-    if lobe.component is not None:
-        ctx.component = int(lobe.component)
-    wo_l = si.wi
-    front = wo_l.z > 0
-    acc = dr.zeros(mi.Vector3f, count)
-    if radiance is not None:
-        rule_weight, n_points = lobe_grid(lobe, grid)
+    ctx = _component_context(lobe)
+    rule_weight, n_points = lobe_grid(lobe, grid)
+    if hasattr(radiance, "eval_dr"):
+        def grid_body(k, acc):
+            wi, weight = rule_weight(bsdf, ctx, si, k)
+            lw = radiance.eval_dr(frame.to_world(wi))
+            return k + 1, dr.fma(weight, lw, acc)
 
-        def grid_weight(k):
-            return rule_weight(bsdf, ctx, si, k)
+        _, acc = dr.while_loop((dr.zeros(m.UInt32, count), dr.zeros(mi.Vector3f, count)),
+                               lambda k, acc: k < n_points, grid_body)
+        return _to_numpy(acc, count)
+    total = np.zeros((count, 3), np.float64)
+    for k in range(n_points):
+        wi, weight = rule_weight(bsdf, ctx, si, dr.full(m.UInt32, k, count))
+        d = frame.to_world(wi)
+        dr.eval(d, weight)
+        lw = np.asarray(radiance(np.asarray(d, np.float64).T), np.float64).reshape(count, 3)
+        total += np.asarray(weight, np.float64).T * lw
+    return total
 
-        if hasattr(radiance, "eval_dr"):
-            def grid_body(k, acc):
-                wi, weight = grid_weight(k)
-                lw = radiance.eval_dr(frame.to_world(wi))
-                return k + 1, dr.fma(weight, lw, acc)
 
-            _, acc = dr.while_loop((dr.zeros(m.UInt32, count), acc), lambda k, acc: k < n_points, grid_body)
-        else:  # a plain callable of numpy directions: one kernel and one call per grid point
-            total = np.zeros((count, 3), np.float64)
-            for k in range(n_points):
-                wi, weight = grid_weight(dr.full(m.UInt32, k, count))
-                d = frame.to_world(wi)
-                dr.eval(d, weight)
-                lw = np.asarray(radiance(np.asarray(d, np.float64).T), np.float64).reshape(count, 3)
-                total += np.asarray(weight, np.float64).T * lw
-            acc = acc + mi.Vector3f(backend.aligned(total.T, np.float32))
-    if points is not None:
-        directions, weights, n_bright = points
+def _cut(bsdf, lobe: Lobe, tree, normals: np.ndarray, wo: np.ndarray, epsilon: float, split: int) -> np.ndarray:
+    """One component's I (N, 3) float64 by each sub-sample's light cut (:func:`harness.render.light_cuts.cut_sum`)."""
+    import mitsuba as mi
 
-        def point_body(k, acc):
-            index = 3 * k
-            d = mi.Vector3f(*(dr.gather(m.Float, directions, index + c) for c in range(3)))
-            w = mi.Vector3f(*(dr.gather(m.Float, weights, index + c) for c in range(3)))
-            wi = frame.to_local(d)
-            value = bsdf.eval(ctx, si, wi)
-            ok = front & (wi.z > 0)
-            return k + 1, dr.select(ok, dr.fma(mi.Vector3f(value.x, value.y, value.z), w, acc), acc)
-
-        _, acc = dr.while_loop((dr.zeros(m.UInt32, count), acc), lambda k, acc: k < n_bright, point_body)
-    return _to_numpy(acc, count)
+    frame, si = _surface(normals, wo)
+    axis = frame.n if lobe.alpha is None else frame.to_world(mi.reflect(si.wi))
+    value = cut_sum(bsdf, _component_context(lobe), frame, si, axis, lobe.width, tree, epsilon, split=split)
+    return _to_numpy(value, normals.shape[0])
 
 
 def _mirror(bsdf, radiance, normals: np.ndarray, wo: np.ndarray) -> np.ndarray:
@@ -282,80 +248,80 @@ def lobes(material) -> list[Lobe]:
 
 @dataclass(frozen=True)
 class Rule:
-    """How one lobe is integrated against a bitmap (:func:`plan`).
+    """How one lobe is integrated (:func:`plan`).
 
-    rule "map": the whole map as quadtree block points (no grid); "lobe": the
-    lobe grid on the map's smooth part plus its bright texels as block points.
+    rule "cut": the light tree ``tree`` walked to each sub-sample's cut at
+    threshold ``epsilon``, cells split ``split`` x ``split``; "grid": the lobe
+    grid of ``grid`` points per side on ``source``.
     """
 
     rule: str
-    residual: object
-    directions: np.ndarray
-    weights: np.ndarray
-    indicator: float
+    source: object
+    tree: object = None
+    epsilon: float = 0.0
+    split: int = 1
+    grid: int = DEFAULT_GRID
 
 
-_PARTS: dict = {}
-_PARTS_KEEP = 4
+_TREES: dict = {}
+_TREES_KEEP = 4
 
 
-def _parts(source) -> dict:
-    """{None: the whole map's part, factor: (residual, bright part)} of a BitmapRadiance, memoised by content."""
+def light_tree(source: BitmapRadiance) -> LightTree:
+    """The :class:`~harness.render.light_cuts.LightTree` of a bitmap source, memoised by the map's content."""
     key = source.env.content_hash()
-    if key not in _PARTS:
-        while len(_PARTS) >= _PARTS_KEEP:
-            _PARTS.pop(next(iter(_PARTS)))
-        _PARTS[key] = {None: BrightPart(source.env.bitmap, source.env.to_world)}
-    return _PARTS[key]
-
-
-def _split(source, factor: float):
-    parts = _parts(source)
-    if factor not in parts:
-        parts[factor] = source.split(1, factor=factor)
-    return parts[factor]
+    if key not in _TREES:
+        while len(_TREES) >= _TREES_KEEP:
+            _TREES.pop(next(iter(_TREES)))
+        bitmap = source.env.bitmap
+        _TREES[key] = LightTree(bitmap, source.env.to_world, cell_nodes(bitmap.shape[0]))
+    return _TREES[key]
 
 
 def cell_nodes(height: int) -> int:
     """Gauss points per side of a bilinear cell: enough that a cell's side is at most :data:`MAX_NODE_SPACING`.
 
-    The cells' rule is not refined by ``refine`` (a 1024 x 512 map's cell is
-    0.35 degrees: its midpoint is exact to ~1e-6), so a coarse map gets more
-    points per cell from the start (measured: a 64-row constant map's white
-    furnace at alpha 0.5 kept a -3e-4 bias through two refinements with one).
+    A 1024 x 512 map's cell is 0.35 degrees, one point each; a coarse map gets
+    more per cell (measured: a 64-row constant map's white furnace at alpha 0.5
+    kept a -3e-4 bias through two refinements with one).
     """
     return max(1, math.ceil((math.pi / (int(height) - 1)) / MAX_NODE_SPACING))
 
 
-def plan(lobe: Lobe, source, refine: int = 0) -> Rule:
+def plan(lobe: Lobe, source, refine: int = 0, grid: int = DEFAULT_GRID) -> Rule:
     """The rule of ``lobe`` against a radiance source at refinement ``refine``.
 
-    Bitmaps: the whole map's quadtree (:meth:`BrightPart.adaptive_points`) gives
-    the "map" rule when it meets :data:`MERGE_TOLERANCE` within :data:`MAP_POINTS`
-    points. Else the "lobe" rule: the texels above :data:`BRIGHT_FACTOR` times
-    the map's mean are the bright part, merged by their quadtree within
-    :data:`BRIGHT_TOLERANCE` and :data:`BRIGHT_POINTS`, and the rest goes to
-    the lobe grid. Refinement r divides the tolerance by 4^r and multiplies the
-    budget by 4^r (blocks half the size); the choice of the rule is that of
-    r = 0. SH sources: the grid alone.
+    Bitmaps: the cut (threshold :data:`CUT_EPSILON` / 4^r, cells split 2^r x
+    2^r at refinement r); SH and callable sources: the lobe grid (2^r ``grid``
+    points per side).
     """
-    if not isinstance(source, BitmapRadiance):
-        return Rule("grid", source, np.zeros((0, 3)), np.zeros((0, 3)), 0.0)
-    scale = 4 ** int(refine)
-    height, width = source.env.bitmap.shape[:2]
-    nodes = cell_nodes(height)
-    # uniform blocks would need an indicator of cells delta^2 / (points width^2); the quadtree gains on a
-    # high-dynamic-range map, but not MAP_GAIN times: beyond that the whole map's tree is not even built
-    uniform = (height - 1) * width * (math.pi / (height - 1)) ** 2 / (MAP_POINTS * lobe.width ** 2)
-    if uniform <= MAP_GAIN * MERGE_TOLERANCE:
-        full = _parts(source)[None]
-        if full.adaptive_points(lobe.width, MERGE_TOLERANCE, MAP_POINTS, nodes)[2] <= MERGE_TOLERANCE:
-            d, w, ind = full.adaptive_points(lobe.width, MERGE_TOLERANCE / scale, MAP_POINTS * scale, nodes)
-            return Rule("map", None, d, w, ind)
-    factor = BRIGHT_FACTOR
-    residual, bright = _split(source, factor)
-    d, w, ind = bright.adaptive_points(lobe.width, BRIGHT_TOLERANCE / scale, BRIGHT_POINTS * scale, nodes)
-    return Rule(f"lobe{factor:g}", residual, d, w, ind)
+    if isinstance(source, BitmapRadiance):
+        return Rule("cut", source, light_tree(source), CUT_EPSILON / 4 ** int(refine), 1 << int(refine))
+    return Rule("grid", source, grid=int(grid) << int(refine))
+
+
+def lobe_radiance(bsdf, lobe: Lobe, radiance, normals, wo, *, grid: int = DEFAULT_GRID, refine: int = 0,
+                  sample_chunk: int = SAMPLE_CHUNK) -> np.ndarray:
+    """One BSDF component's outgoing radiance (N, 3) float64 at N surface points, by its :func:`plan`.
+
+    ``bsdf``: a loaded Mitsuba BSDF (``mi.load_dict``); ``lobe`` which of its
+    components (:class:`Lobe`) and the width its rule is sized for;
+    ``normals``, ``wo`` (N, 3) world frame. Used for any BSDF whose components
+    are glossy or diffuse lobes (also Mitsuba's ``principled``, by
+    :mod:`harness.scoring.references`).
+    """
+    source = as_radiance(radiance)
+    rule = plan(lobe, source, refine, grid)
+    n = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    w = np.asarray(wo, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros((n.shape[0], 3), np.float64)
+    for start in range(0, n.shape[0], sample_chunk):
+        sl = slice(start, start + sample_chunk)
+        if rule.rule == "cut":
+            out[sl] = _cut(bsdf, lobe, rule.tree, n[sl], w[sl], rule.epsilon, rule.split)
+        else:
+            out[sl] = _grid_sum(bsdf, lobe, rule.source, n[sl], w[sl], rule.grid)
+    return out
 
 
 def glossy_radiance(material, radiance, normals, wo, *, grid: int = DEFAULT_GRID, refine: int = 0,
@@ -373,16 +339,13 @@ def glossy_radiance(material, radiance, normals, wo, *, grid: int = DEFAULT_GRID
     grid : int
         Points per side of each lobe grid.
     refine : int
-        0: the rule as chosen (:func:`lobes`); k: its k-th refinement, for the
-        accuracy check: ``2^k`` times the grid points per side, bright points
-        merged from ``2^k`` times smaller blocks (or, once a block is one cell,
-        ``2^k`` times the Gauss points per cell side). The choice of what is
-        bright stays that of ``refine = 0``.
+        0: the rule of :func:`plan`; k: its k-th refinement, for the accuracy
+        check: the cut's threshold over 4^k with the cells it reaches split
+        2^k x 2^k, or 2^k times the grid points per side.
     """
     import mitsuba as mi
 
     backend.ensure_variant()
-    m = backend.array_types()
     spec = bsdf_dict(material)
     source = as_radiance(radiance)
     n = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
@@ -401,14 +364,7 @@ def glossy_radiance(material, radiance, normals, wo, *, grid: int = DEFAULT_GRID
             out[sl] = _mirror(bsdf, source, n[sl], w[sl])
         return out
     for lobe in lobes(spec):
-        rule = plan(lobe, source, refine)
-        points = None
-        if rule.directions.shape[0]:
-            points = (m.Float(backend.aligned(rule.directions.ravel(), np.float32)),
-                      m.Float(backend.aligned(rule.weights.ravel(), np.float32)), rule.directions.shape[0])
-        for start in range(0, n.shape[0], sample_chunk):
-            sl = slice(start, start + sample_chunk)
-            out[sl] += _lobe_sum(bsdf, lobe, rule.residual, points, n[sl], w[sl], int(grid) << refine)
+        out += lobe_radiance(bsdf, lobe, source, n, w, grid=grid, refine=refine, sample_chunk=sample_chunk)
     return out
 
 
@@ -472,11 +428,8 @@ def method_name(material, radiance) -> str:
     source = as_radiance(radiance)
     if spec["type"] in SMOOTH_TYPES:
         return f"mirror-lookup/{spec['type']}"
-    parts = []
-    for lobe in lobes(spec):
-        rule = plan(lobe, source)
-        parts.append(f"{lobe.name}:{rule.rule}" + (f"-{rule.directions.shape[0]}pts" if rule.rule != "grid" else ""))
-    return f"glossy-quadrature/{spec['type']}/" + ",".join(parts)
+    rule = f"cut{CUT_EPSILON:g}" if isinstance(source, BitmapRadiance) else f"grid{DEFAULT_GRID}"
+    return f"glossy-quadrature/{spec['type']}/" + ",".join(f"{lobe.name}:{rule}" for lobe in lobes(spec))
 
 
 def _pixel_rel_rmse(coarse: np.ndarray, fine: np.ndarray, s: int) -> float:
@@ -562,8 +515,8 @@ def glossy_reference_image(gbuffer, radiance, material, *, eye, grid: int = DEFA
     pixels = samples.mean(axis=1)
     image = np.zeros((gbuffer.height * gbuffer.width, 3), np.float64)
     image[gbuffer.pixel_index] = pixels
-    if spec["type"] not in SMOOTH_TYPES:
-        method = f"{method}/grid{grid << refine}"
+    if spec["type"] not in SMOOTH_TYPES and refine:
+        method = f"{method}/refined{refine}"
     return GlossyReferenceImage(pixels, image.reshape(gbuffer.height, gbuffer.width, 3), samples, float(accuracy),
                                 time.perf_counter() - start, method, continuous_pixels(gbuffer), refine)
 

@@ -127,10 +127,10 @@ def principled_radiance(spec: dict, radiance, normals, wo, *, grid: int, refine:
 
         I = D[f] - D[f0] + G[f0]
 
-    where ``D`` is the rule of a diffuse lobe: both ``D`` terms are evaluated
-    at the same points, so the specular lobe cancels between them to float32
-    rounding and ``D`` integrates only the smooth diffuse base. Each term is
-    Mitsuba's own ``bsdf.eval``. ``refine`` as in
+    where ``D`` is the rule of a diffuse lobe applied to the difference
+    ``f - f0`` evaluated at the same directions (:class:`_Difference`), so the
+    specular lobe cancels to float32 rounding and ``D`` integrates only the
+    smooth diffuse base. Each term is Mitsuba's own ``bsdf.eval``. ``refine`` as in
     :func:`harness.render.glossy_reference.glossy_radiance`.
     """
     import mitsuba as mi
@@ -146,32 +146,30 @@ def principled_radiance(spec: dict, radiance, normals, wo, *, grid: int, refine:
     if metallic not in (0.0, 1.0):
         raise ValueError(f"principled metallic must be 0 or 1 for a deterministic reference, got {metallic}")
     backend.ensure_variant()
-    m = backend.array_types()
     source = gr.as_radiance(radiance)
     roughness = float(_number(spec.get("roughness", 0.5)))
     alpha = max(0.001, roughness * roughness)
     n = np.asarray(normals, np.float64).reshape(-1, 3)
     w = np.asarray(wo, np.float64).reshape(-1, 3)
 
-    def integrate(bsdf_spec, lobe):
-        bsdf = mi.load_dict(bsdf_spec)
-        rule = gr.plan(lobe, source, refine)
-        points = None
-        if rule.directions.shape[0]:
-            points = (m.Float(backend.aligned(rule.directions.ravel(), np.float32)),
-                      m.Float(backend.aligned(rule.weights.ravel(), np.float32)), rule.directions.shape[0])
-        out = np.zeros((n.shape[0], 3))
-        for start in range(0, n.shape[0], gr.SAMPLE_CHUNK):
-            sl = slice(start, start + gr.SAMPLE_CHUNK)
-            out[sl] = gr._lobe_sum(bsdf, lobe, rule.residual, points, n[sl], w[sl], int(grid) << refine)
-        return out
+    def integrate(bsdf, lobe):
+        return gr.lobe_radiance(bsdf, lobe, source, n, w, grid=grid, refine=refine)
 
     glossy = gr.Lobe(None, alpha, True)
     if metallic == 1.0:
-        return integrate(spec, glossy)
-    dark = dict(spec, base_color={"type": "rgb", "value": [0.0, 0.0, 0.0]})
-    diffuse = gr.Lobe(None, None, True)
-    return integrate(spec, diffuse) - integrate(dark, diffuse) + integrate(dark, glossy)
+        return integrate(mi.load_dict(spec), glossy)
+    dark = mi.load_dict(dict(spec, base_color={"type": "rgb", "value": [0.0, 0.0, 0.0]}))
+    return integrate(_Difference(mi.load_dict(spec), dark), gr.Lobe(None, None, True)) + integrate(dark, glossy)
+
+
+class _Difference:
+    """``f - f0`` of two loaded BSDFs at the same directions (only ``eval``, all a rule calls)."""
+
+    def __init__(self, bsdf, base):
+        self.bsdf, self.base = bsdf, base
+
+    def eval(self, ctx, si, wi):
+        return self.bsdf.eval(ctx, si, wi) - self.base.eval(ctx, si, wi)
 
 
 ALBEDO_NODES = 1025  # theta nodes of the narrow lobe's albedo table, 0 to 90 degrees

@@ -1,0 +1,311 @@
+"""Per-sub-sample light cuts of a bitmap: the glossy references' rule for textured environment maps.
+
+The bitmap's bilinear cells, or q x q equal sub-cells of each on a coarse map,
+are integrated by their midpoints (:func:`harness.render.radiance_sources.bitmap_cells`)
+into a quadtree of
+blocks, each one point at its luminance-weighted mean direction carrying its
+RGB power [W m^-2]. Every sub-sample (one Dr.Jit lane) walks the tree from
+its roots and stops at a *cut*: a block is taken as one point unless its
+estimated error, ::
+
+    E = P_lum g_lum(c) (r / max(d - r, w))^2
+
+(``P`` the block's power, ``g`` the BSDF times cosine at its centre ``c``,
+``r`` its angular radius, ``d`` the angle from the lobe's axis -- the
+reflection of ``wo`` for a glossy lobe, the normal for a diffuse one -- and
+``w`` the lobe's width), exceeds ``epsilon`` times a first estimate of the
+sub-sample's radiance; a block that straddles the sub-sample's horizon is
+opened while its power times ``g`` just above the horizon is above the same
+threshold. Cells (the leaves) are always points. The cut is each lane's own:
+fine blocks under the lobe and at a bright sun, coarse ones where the BRDF is
+smooth against the block or the map is dim, so the texture under a narrow
+lobe is resolved to its cells at a cost of a few thousand BSDF evaluations per
+sub-sample, where a grid shared by every sub-sample would alias it (Walter
+et al. 2005, "Lightcuts", for the idea; here the error bound is the merged
+point's second-order term).
+
+The tree is stored in depth-first order with each block's subtree size
+("skip"), so the walk is one loop with no stack: open a block -> next index;
+take it -> index + skip.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import backend
+
+# roots: blocks of 2^depth sub-cells per side with depth the largest keeping at least ROOT_ROWS block rows
+ROOT_ROWS = 4
+MAX_DEPTH = 7
+# a first estimate of each sub-sample's radiance, from the cut of this geometric ratio alone (r d-ratio)
+# blocks within two lobe widths of a lobe's axis are opened until their radius is at most its width over this
+CORE_RATIO = 4.0
+
+
+def _subtree_sizes(depth: int) -> list[int]:
+    """S_k, the node count of a complete quadtree of a level-k block (levels k..0)."""
+    return [(4 ** (k + 1) - 1) // 3 for k in range(depth + 1)]
+
+
+class LightTree:
+    """The quadtree of a bitmap's cells for :func:`cut_sum` (directions in the world frame).
+
+    Parameters
+    ----------
+    bitmap : ndarray (H, W, 3)
+        Equirectangular radiance as Mitsuba's ``envmap`` reads it (rows at
+        theta = j pi / (H - 1), columns at phi = 2 pi (i + 0.5) / W).
+    to_world : ndarray (3, 3)
+        The emitter's rotation.
+    q : int
+        Sub-cells per cell side, each its midpoint (:func:`harness.render.glossy_reference.cell_nodes`).
+
+    Attributes
+    ----------
+    nodes : int
+        Blocks in the tree (empty ones included: they cost one step each).
+    power : float
+        Total luminance power of the map [W m^-2].
+    """
+
+    def __init__(self, bitmap, to_world, q: int = 1):
+        from .radiance_sources import bitmap_cells
+
+        bitmap = np.asarray(bitmap, np.float32)
+        self.q = int(q)
+        self.to_world = np.asarray(to_world, np.float64)
+        height, width = bitmap.shape[:2]
+        rows, cols = (height - 1) * self.q, width * self.q
+        depth = 0
+        while depth < MAX_DEPTH and rows >> (depth + 1) >= ROOT_ROWS:
+            depth += 1
+        self.depth = depth
+        side = 1 << depth
+        root_rows, root_cols = -(-rows // side), -(-cols // side)
+        grid_rows, grid_cols = root_rows * side, root_cols * side
+        grid = np.zeros((grid_rows, grid_cols, 7))
+        centre = np.zeros((grid_rows, grid_cols, 3))
+        local, weight, cells = bitmap_cells(bitmap, self.q, rule="midpoint")  # (C, q^2, 3): sub-cells
+        if cells.shape[0]:
+            from ..conventions import rec709_luminance
+
+            lum = np.abs(rec709_luminance(weight))
+            node = np.arange(self.q * self.q)
+            r = cells[:, 0:1] * self.q + node[None, :] // self.q
+            c = cells[:, 1:2] * self.q + node[None, :] % self.q
+            grid[r, c, :3] = weight
+            grid[r, c, 3:6] = local * lum[..., None]
+            grid[r, c, 6] = lum
+        # every sub-cell's geometric centre, the direction of a block with no luminance
+        from ..conventions import uv_to_direction
+
+        v, u = np.meshgrid(np.minimum((np.arange(grid_rows) + 0.5) / rows, 1.0), (np.arange(grid_cols) + 0.5) / cols,
+                           indexing="ij")
+        centre[:] = uv_to_direction(u + 0.5 / width, v)
+        sizes = _subtree_sizes(depth)
+        count = root_rows * root_cols * sizes[depth]
+        packed_a = np.zeros((count, 4), np.float32)  # direction (world), angular radius
+        packed_b = np.zeros((count, 4), np.float32)  # RGB power, luminance power
+        skip = np.zeros(count, np.uint32)
+        cell = np.zeros(count, np.uint32)  # a leaf's sub-cell, row * (W q) + column
+        level_grid, level_centre = grid, centre
+        for level in range(depth + 1):
+            if level:
+                level_grid = level_grid.reshape(level_grid.shape[0] // 2, 2, level_grid.shape[1] // 2, 2, 7).sum(
+                    axis=(1, 3))
+                level_centre = level_centre.reshape(level_centre.shape[0] // 2, 2, level_centre.shape[1] // 2, 2,
+                                                    3).sum(axis=(1, 3))
+            n_rows, n_cols = level_grid.shape[:2]
+            y, x = np.meshgrid(np.arange(n_rows), np.arange(n_cols), indexing="ij")
+            y, x = y.ravel(), x.ravel()
+            span = depth - level  # levels from this one up to the roots
+            index = ((y >> span) * root_cols + (x >> span)) * sizes[depth]
+            for j in range(level, depth):  # descend from level j + 1 to level j
+                digit = 2 * ((y >> (j - level)) & 1) + ((x >> (j - level)) & 1)
+                index = index + 1 + digit * sizes[j]
+            g = level_grid.reshape(-1, 7)
+            direction = g[:, 3:6].copy()
+            empty = np.linalg.norm(direction, axis=1) <= 0
+            direction[empty] = level_centre.reshape(-1, 3)[empty]
+            direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+            if level == 0:
+                radius = self._cell_radius(y, rows, cols)
+                cell[index] = np.where((y < rows) & (x < cols), y * cols + x, 0)
+            else:
+                radius = self._radius(direction, y, x, 1 << level, rows, cols, width)
+            packed_a[index, :3] = direction @ self.to_world.T
+            packed_a[index, 3] = radius
+            packed_b[index, :3] = g[:, :3]
+            packed_b[index, 3] = g[:, 6]
+            skip[index] = index + sizes[level]
+        self.nodes = count
+        self.power = float(grid[..., 6].sum())
+        self.shape = (height, width)
+        texels = np.zeros((height, width, 4), np.float32)
+        texels[..., :3] = bitmap
+        self._packed = (packed_a, packed_b, skip, cell, texels)
+        self._device = None
+
+    @staticmethod
+    def _cell_radius(y, rows, cols):
+        """Half the diagonal [rad] of sub-cells in row ``y``: theta side pi / rows, phi side 2 pi / cols at the
+        row's largest sin(theta)."""
+        d_theta = math.pi / rows
+        theta_far = np.clip(np.where((y + 1) * d_theta < 0.5 * math.pi, (y + 1) * d_theta,
+                                     np.maximum(y * d_theta, 0.5 * math.pi)), 0.0, math.pi)
+        return 0.5 * np.hypot(d_theta, np.sin(theta_far) * 2.0 * math.pi / cols)
+
+    @staticmethod
+    def _radius(direction, y, x, size, rows, cols, width):
+        """The largest angle [rad] from each block's direction to its rectangle's corners and edge midpoints."""
+        from ..conventions import uv_to_direction
+
+        worst = np.zeros(direction.shape[0])
+        for fy in (0.0, 0.5, 1.0):
+            for fx in (0.0, 0.5, 1.0):
+                row = np.minimum((y + fy) * size, rows) / rows  # v in [0, 1] over the cells' theta range
+                col = (x + fx) * size / cols
+                d = uv_to_direction(col + 0.5 / width, row)
+                worst = np.maximum(worst, np.arccos(np.clip(np.sum(d * direction, axis=1), -1.0, 1.0)))
+        return worst
+
+    def device(self):
+        """(A, B, skip, cell, texels, to_world): the tree as Dr.Jit arrays (made once)."""
+        if self._device is None:
+            m = backend.array_types()
+            a, b, skip, cell, texels = self._packed
+            self._device = (m.Float(backend.aligned(a.ravel())), m.Float(backend.aligned(b.ravel())),
+                            m.UInt32(backend.aligned(skip)), m.UInt32(backend.aligned(cell)),
+                            m.Float(backend.aligned(texels.ravel())),
+                            m.Float(backend.aligned(self.to_world.ravel(), np.float32)))
+        return self._device
+
+
+def cut_sum(bsdf, ctx, frame, si, axis, width: float, tree: LightTree, epsilon: float, *, split: int = 1,
+            extrapolate: bool = True):
+    """Each lane's sum over its cut of the light tree: Array3f [W m^-2 sr^-1], one lane per sub-sample.
+
+    ``frame``, ``si``: the sub-samples' shading frames and interactions
+    (:func:`harness.render.lobe_rules._surface`); ``axis`` (Array3f, world):
+    the lobe's axis per lane; ``width`` [rad] the lobe's; ``epsilon`` the
+    error threshold relative to the lane's first estimate (smaller: a finer
+    cut). ``split`` > 1 evaluates every cell the cut reaches at split x split
+    points of its own (the bilinear texture at each), the refinement below the
+    tree's leaves that the accuracy check uses.
+
+    Every step opens a block or takes it: the block's centre and its four
+    children's are evaluated; a block is opened when the two estimates differ by
+    more than the threshold (a posteriori), when it straddles the horizon with
+    more than the threshold in it, or when it lies near the lobe's axis and is
+    wider than the lobe over :data:`CORE_RATIO`; else its children's sum is
+    taken, extrapolated where the children are blocks (``extrapolate``: the
+    centre's error being second order in the block's size, children +
+    (children - centre) / 3; measured on the bundled maps it cut the error 2-5
+    times, and raised it at the cells, whose texture is no smooth function of
+    their size).
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    m = backend.array_types()
+    count = dr.width(si.wi)
+    a_nodes, b_nodes, skips, cells, texels, rotation = tree.device()
+    n_world = frame.n
+    total = tree.nodes
+    front = si.wi.z > 0
+    height, width_px = tree.shape
+    q = tree.q
+    cols = width_px * q
+
+    def point(a, b):
+        """P f cos at a block's centre (RGB; a straddling block by the horizon ramp) and whether it straddles."""
+        c = mi.Vector3f(a.x, a.y, a.z)
+        r = dr.minimum(a.w, 0.5 * math.pi)
+        cn = dr.dot(c, n_world)
+        sin_r = dr.sin(r)
+        straddle = dr.abs(cn) < sin_r
+        half = 0.5 * r
+        lifted = dr.normalize(c - cn * n_world) * dr.cos(half) + n_world * dr.sin(half)
+        value = bsdf.eval(ctx, si, frame.to_local(dr.select(straddle, lifted, c)))
+        # f cos falls linearly to 0 at the horizon (cos theta_i, and G1 with it): across a straddling
+        # block n . w spans about [cn - s, cn + s], and the block's share is (cn + s)^2 / (4 s) times
+        # the slope f cos(lifted) / sin(half)
+        ramp = dr.select(straddle, dr.square(cn + sin_r) * dr.rcp(4.0 * sin_r * dr.sin(half)), 1.0)
+        return mi.Vector3f(b.x * value.x, b.y * value.y, b.z * value.z) * ramp, straddle
+
+    rot = None
+
+    def split_cell(index):
+        """A leaf's sub-cell integrated at split x split midpoints of the bilinear texture (RGB)."""
+        nonlocal rot
+        if rot is None:
+            rot = [dr.gather(m.Float, rotation, k) for k in range(9)]
+        sub = dr.gather(m.UInt32, cells, index)
+        row, col = sub // cols, sub % cols
+        j, i = row // q, col // q
+        a0, b0 = m.Float(row - j * q), m.Float(col - i * q)
+        i1 = dr.select(i + 1 >= width_px, 0, i + 1)
+        t00, t01, t10, t11 = (dr.gather(m.Array4f, texels, k) for k in
+                              (j * width_px + i, j * width_px + i1, (j + 1) * width_px + i, (j + 1) * width_px + i1))
+        d_theta = math.pi / (height - 1)
+        area = d_theta / (q * split) * (2.0 * math.pi / (width_px * q * split))
+        out = dr.zeros(mi.Vector3f, count)
+        for p in range(split):
+            for t in range(split):
+                fy = (a0 + (p + 0.5) / split) * (1.0 / q)
+                fx = (b0 + (t + 0.5) / split) * (1.0 / q)
+                theta = (m.Float(j) + fy) * d_theta
+                phi = (m.Float(i) + 0.5 + fx) * (2.0 * math.pi / width_px)
+                st, ct = dr.sin(theta), dr.cos(theta)
+                sp, cp = dr.sin(phi), dr.cos(phi)
+                lx, ly, lz = sp * st, ct, -cp * st
+                d = mi.Vector3f(rot[0] * lx + rot[1] * ly + rot[2] * lz, rot[3] * lx + rot[4] * ly + rot[5] * lz,
+                                rot[6] * lx + rot[7] * ly + rot[8] * lz)
+                value = bsdf.eval(ctx, si, frame.to_local(d))
+                top = [dr.fma(fx, t01[c] - t00[c], t00[c]) for c in range(3)]
+                bottom = [dr.fma(fx, t11[c] - t10[c], t10[c]) for c in range(3)]
+                texture = [dr.fma(fy, bottom[c] - top[c], top[c]) * (st * area) for c in range(3)]
+                out += mi.Vector3f(texture[0] * value.x, texture[1] * value.y, texture[2] * value.z)
+        return out
+
+    def lum(v):
+        return 0.2126 * v.x + 0.7152 * v.y + 0.0722 * v.z
+
+    def walk(threshold):
+        def body(i, acc):
+            a = dr.gather(m.Array4f, a_nodes, i)
+            b = dr.gather(m.Array4f, b_nodes, i)
+            skip = dr.gather(m.UInt32, skips, i)
+            size = skip - i
+            stride = (size - 1) // 4
+            whole, straddle = point(a, b)
+            parts = dr.zeros(mi.Vector3f, count)
+            for j in range(4):
+                k = dr.select(size > 1, i + 1 + j * stride, i)
+                b_child = dr.gather(m.Array4f, b_nodes, k)
+                part, _ = point(dr.gather(m.Array4f, a_nodes, k), b_child)
+                if split > 1 and threshold is not None:
+                    part = dr.select((stride <= 1) & (b_child.w > 0), split_cell(k), part)
+                parts += dr.select(size > 1, part, whole * (1.0 if j == 0 else 0.0))
+            c = mi.Vector3f(a.x, a.y, a.z)
+            d = dr.acos(dr.clip(dr.dot(c, axis), -1.0, 1.0))
+            # near the axis, the centre and the children may all miss a narrow lobe: open regardless
+            refine = (stride > 1) & front & (d - a.w < 2.0 * width) & (a.w * CORE_RATIO > width)
+            if threshold is not None:
+                refine |= (stride > 1) & front & ((dr.abs(lum(parts - whole)) > threshold)
+                                                  | (straddle & (dr.abs(lum(whole)) > threshold)))
+            take = parts
+            if extrapolate:  # not at the cells: the texture within a cell is no smooth function of its size
+                take = dr.select(stride > 1, parts + (parts - whole) * (1.0 / 3.0), parts)
+            acc = dr.select(refine, acc, acc + take)
+            return dr.select(refine, i + 1, skip), acc
+
+        _, acc = dr.while_loop((dr.zeros(m.UInt32, count), dr.zeros(mi.Vector3f, count)),
+                               lambda i, acc: i < total, body)
+        return acc
+
+    first = walk(None)
+    return walk(float(epsilon) * dr.abs(lum(first)))
