@@ -9,8 +9,9 @@
 ``glossy_reference``
     :func:`harness.render.glossy_reference.glossy_reference_image` of the bundled
     sphere as the sweep calls it (accuracy check included) under the city map.
-    Every call starts from a cold Python cache (the memo of the map's quadtree
-    parts is cleared) but finds Dr.Jit's kernels compiled: the warm-up call
+    Every call starts from a cold Python cache (the memo of the map's light
+    tree is cleared: it is rebuilt inside the timing) but finds Dr.Jit's
+    kernels compiled: the warm-up call
     compiles them, or they come from the on-disk kernel cache. The full bench
     times at least 3 repeats (``min_repeats``) and reports their median; under
     ``--quick``'s budget a call longer than the budget is its one figure.
@@ -61,26 +62,26 @@ def glossy_reference_case(case: Case, sphericart: bool):
     env = spec.light(load_environment(p["envmap"]))
     eye = glossy_reference.camera_origin(assets)
     source = glossy_reference.as_radiance(env)
-    rules = [glossy_reference.plan(lobe, source) for lobe in glossy_reference.lobes(material)]
-    points = sum(r.directions.shape[0] for r in rules)
-    grid = glossy_reference.DEFAULT_GRID
+    tree = glossy_reference.light_tree(source)
+    roots = tree.nodes // ((4 ** (tree.depth + 1) - 1) // 3)
     samples = gbuffer.n_covered * gbuffer.samples_per_pixel
+    components = len(glossy_reference.lobes(material))
 
     def call():
-        glossy_reference._PARTS.clear()  # cold Python cache: the map's split and quadtree are rebuilt
+        glossy_reference._TREES.clear()  # cold Python cache: the map's light tree is rebuilt
         return glossy_reference.glossy_reference_image(gbuffer, env, material, eye=eye)
 
     impl = {"ours": call}
-    # per sub-sample and quadrature point ~150 flops: one GGX bsdf.eval (D, G1 twice) plus a bilinear lookup
-    per_sample = (grid * grid if any(r.rule != "map" for r in rules) else 0) + points
-    floor = Floor(flops=samples * per_sample * 150.0, bytes=4.0 * 12 * samples, flop_rate="float32_flops",
-                  formula=f"{samples} sub-samples x ({grid}^2 lobe-grid points if a lobe rule + {points} block "
-                          "points) x ~150 flops (a GGX eval and a bilinear lookup), first rule only (the accuracy "
-                          "check's refinement not counted: a lower bound); normals, hit points read, RGB written")
+    # the least a cut can do: open every root once, five bsdf.eval of ~150 flops each (D, G1 twice, the frame)
+    floor = Floor(flops=samples * components * roots * 5 * 150.0, bytes=4.0 * 12 * samples,
+                  flop_rate="float32_flops",
+                  formula=f"{samples} sub-samples x {components} component(s) x {roots} tree roots x 5 GGX evals "
+                          "(a block's centre and its four children) x ~150 flops: the coarsest cut, a lower bound; "
+                          "normals, hit points read, RGB written")
     notes = [f"ours: glossy_reference_image (accuracy check and refinement included) of the sphere at "
              f"{p['size']}x{p['size']}, {p['subpixel']}x{p['subpixel']} sub-samples ({samples} of them), "
              f"{p['material']} under {p['envmap']}; rule {glossy_reference.method_name(material, source)}; "
-             "cold Python cache (the map's quadtree memo cleared every call), warm Dr.Jit kernel cache "
+             "cold Python cache (the map's light tree rebuilt every call), warm Dr.Jit kernel cache "
              "(kernels compiled by the warm-up call); median of the repeats"]
     return impl, floor, notes
 

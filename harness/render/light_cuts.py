@@ -43,6 +43,8 @@ MAX_DEPTH = 7
 # a first estimate of each sub-sample's radiance, from the cut of this geometric ratio alone (r d-ratio)
 # blocks within two lobe widths of a lobe's axis are opened until their radius is at most its width over this
 CORE_RATIO = 4.0
+# the first walk, whose sum only sets each sub-sample's threshold, stops at blocks of radius width / this
+ESTIMATE_CORE_RATIO = 2.0
 
 
 def _subtree_sizes(depth: int) -> list[int]:
@@ -146,7 +148,12 @@ class LightTree:
         self.shape = (height, width)
         texels = np.zeros((height, width, 4), np.float32)
         texels[..., :3] = bitmap
-        self._packed = (packed_a, packed_b, skip, cell, texels)
+        # per block, for the horizon ramp (cut_sum's point): sin r, sin(r / 2), cos(r / 2), 1 / (4 sin r sin(r / 2))
+        r = np.minimum(packed_a[:, 3].astype(np.float64), 0.5 * math.pi)
+        with np.errstate(divide="ignore"):
+            packed_c = np.stack([np.sin(r), np.sin(0.5 * r), np.cos(0.5 * r),
+                                 np.where(r > 0, 1.0 / (4.0 * np.sin(r) * np.sin(0.5 * r)), 0.0)], axis=1)
+        self._packed = (packed_a, packed_b, packed_c.astype(np.float32), skip, cell, texels)
         self._device = None
 
     @staticmethod
@@ -173,11 +180,12 @@ class LightTree:
         return worst
 
     def device(self):
-        """(A, B, skip, cell, texels, to_world): the tree as Dr.Jit arrays (made once)."""
+        """(A, B, C, skip, cell, texels, to_world): the tree as Dr.Jit arrays (made once)."""
         if self._device is None:
             m = backend.array_types()
-            a, b, skip, cell, texels = self._packed
+            a, b, c, skip, cell, texels = self._packed
             self._device = (m.Float(backend.aligned(a.ravel())), m.Float(backend.aligned(b.ravel())),
+                            m.Float(backend.aligned(c.ravel())),
                             m.UInt32(backend.aligned(skip)), m.UInt32(backend.aligned(cell)),
                             m.Float(backend.aligned(texels.ravel())),
                             m.Float(backend.aligned(self.to_world.ravel(), np.float32)))
@@ -212,7 +220,7 @@ def cut_sum(bsdf, ctx, frame, si, axis, width: float, tree: LightTree, epsilon: 
 
     m = backend.array_types()
     count = dr.width(si.wi)
-    a_nodes, b_nodes, skips, cells, texels, rotation = tree.device()
+    a_nodes, b_nodes, c_nodes, skips, cells, texels, rotation = tree.device()
     n_world = frame.n
     total = tree.nodes
     front = si.wi.z > 0
@@ -220,21 +228,22 @@ def cut_sum(bsdf, ctx, frame, si, axis, width: float, tree: LightTree, epsilon: 
     q = tree.q
     cols = width_px * q
 
-    def point(a, b):
-        """P f cos at a block's centre (RGB; a straddling block by the horizon ramp) and whether it straddles."""
+    def point(k):
+        """P f cos at block k's centre (RGB; a straddling block by the horizon ramp), whether it straddles, and
+        the block's (direction and radius, power)."""
+        a = dr.gather(m.Array4f, a_nodes, k)
+        b = dr.gather(m.Array4f, b_nodes, k)
+        sin_r, sin_half, cos_half, ramp_scale = dr.gather(m.Array4f, c_nodes, k)
         c = mi.Vector3f(a.x, a.y, a.z)
-        r = dr.minimum(a.w, 0.5 * math.pi)
         cn = dr.dot(c, n_world)
-        sin_r = dr.sin(r)
         straddle = dr.abs(cn) < sin_r
-        half = 0.5 * r
-        lifted = dr.normalize(c - cn * n_world) * dr.cos(half) + n_world * dr.sin(half)
+        lifted = dr.normalize(c - cn * n_world) * cos_half + n_world * sin_half
         value = bsdf.eval(ctx, si, frame.to_local(dr.select(straddle, lifted, c)))
         # f cos falls linearly to 0 at the horizon (cos theta_i, and G1 with it): across a straddling
-        # block n . w spans about [cn - s, cn + s], and the block's share is (cn + s)^2 / (4 s) times
-        # the slope f cos(lifted) / sin(half)
-        ramp = dr.select(straddle, dr.square(cn + sin_r) * dr.rcp(4.0 * sin_r * dr.sin(half)), 1.0)
-        return mi.Vector3f(b.x * value.x, b.y * value.y, b.z * value.z) * ramp, straddle
+        # block n . w spans about [cn - s, cn + s], s = sin r, and the block's share is (cn + s)^2 / (4 s)
+        # times the slope f cos(lifted) / sin(r / 2)
+        ramp = dr.select(straddle, dr.square(cn + sin_r) * ramp_scale, 1.0)
+        return mi.Vector3f(b.x * value.x, b.y * value.y, b.z * value.z) * ramp, straddle, a, b
 
     rot = None
 
@@ -274,26 +283,23 @@ def cut_sum(bsdf, ctx, frame, si, axis, width: float, tree: LightTree, epsilon: 
     def lum(v):
         return 0.2126 * v.x + 0.7152 * v.y + 0.0722 * v.z
 
-    def walk(threshold):
+    def walk(threshold, core):
         def body(i, acc):
-            a = dr.gather(m.Array4f, a_nodes, i)
-            b = dr.gather(m.Array4f, b_nodes, i)
             skip = dr.gather(m.UInt32, skips, i)
             size = skip - i
             stride = (size - 1) // 4
-            whole, straddle = point(a, b)
+            whole, straddle, a, b = point(i)
             parts = dr.zeros(mi.Vector3f, count)
             for j in range(4):
                 k = dr.select(size > 1, i + 1 + j * stride, i)
-                b_child = dr.gather(m.Array4f, b_nodes, k)
-                part, _ = point(dr.gather(m.Array4f, a_nodes, k), b_child)
+                part, _, _, b_child = point(k)
                 if split > 1 and threshold is not None:
                     part = dr.select((stride <= 1) & (b_child.w > 0), split_cell(k), part)
                 parts += dr.select(size > 1, part, whole * (1.0 if j == 0 else 0.0))
             c = mi.Vector3f(a.x, a.y, a.z)
             d = dr.acos(dr.clip(dr.dot(c, axis), -1.0, 1.0))
             # near the axis, the centre and the children may all miss a narrow lobe: open regardless
-            refine = (stride > 1) & front & (d - a.w < 2.0 * width) & (a.w * CORE_RATIO > width)
+            refine = (stride > 1) & front & (d - a.w < 2.0 * width) & (a.w * core > width)
             if threshold is not None:
                 refine |= (stride > 1) & front & ((dr.abs(lum(parts - whole)) > threshold)
                                                   | (straddle & (dr.abs(lum(whole)) > threshold)))
@@ -307,5 +313,5 @@ def cut_sum(bsdf, ctx, frame, si, axis, width: float, tree: LightTree, epsilon: 
                                lambda i, acc: i < total, body)
         return acc
 
-    first = walk(None)
-    return walk(float(epsilon) * dr.abs(lum(first)))
+    first = walk(None, ESTIMATE_CORE_RATIO)
+    return walk(float(epsilon) * dr.abs(lum(first)), CORE_RATIO)
