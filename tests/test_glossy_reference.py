@@ -230,7 +230,7 @@ def test_light_tree_keeps_the_maps_power_at_every_level_and_its_skips_are_subtre
 
     env = _environment("studio", True)
     tree = LightTree(env.bitmap, env.to_world, gr.cell_nodes(env.height))
-    a, b, skip, _, _ = tree._packed
+    a, b, _, skip, _, _ = tree._packed
     sizes = _subtree_sizes(tree.depth)
     span = skip.astype(np.int64) - np.arange(tree.nodes)
     assert set(np.unique(span)) <= set(sizes)
