@@ -115,3 +115,30 @@ def test_glossy_references_agree_with_mitsuba(glossy_sweep):
     for label, group in groups.items():
         z = group["reference"]["z_vs_mitsuba"]
         assert z is not None and abs(z) < 4.0, (label, z)
+
+
+def test_refine_stage_recomputes_a_glossy_reference_that_leaves_points_unresolved():
+    """A reference stating 1.0 resolves nothing: the refine stage asks for smallest error / (1.05 x 3)."""
+    from dataclasses import replace
+
+    from harness.metrics import RESOLVED_Z
+    from harness.sweep.context import prepare_group
+    from harness.sweep.plan import plan as plan_units
+    from harness.sweep.refine import refine_glossy_reference
+
+    config = SweepConfig(name="refine-test", envmaps=("studio",), scenes=("sphere",), degrees=(0, 2, 4),
+                         samplers=(), windows=("none",), perceptual="none", ground_truth=dict_gt(),
+                         material_names=("ggx:0.5",), material_scenes=("sphere",), material_resolution=16)
+    group = next(u.group for u in plan_units(config) if u.group.material == "ggx:0.5")
+    ctx = prepare_group(group, config)
+    first = ctx.reference.accuracy
+    assert 0 < first < 1e-3
+    refine_glossy_reference(ctx, config)  # the first reference resolves its points: nothing to do
+    assert ctx.reference_info["progressive"]["refined"] is False and ctx.reference.accuracy == first
+    ctx.reference = replace(ctx.reference, accuracy=1.0)
+    refine_glossy_reference(ctx, config)
+    record = ctx.reference_info["progressive"]
+    assert record["refined"] is True and record["accuracy"] == 1.0
+    assert math.isclose(record["target"], record["smallest_error"] / (1.05 * RESOLVED_Z))
+    assert ctx.reference.accuracy == record["refined_accuracy"] < 1.0
+    assert ctx.noise["gt_noise_rel_rmse"] == ctx.reference.accuracy

@@ -296,7 +296,7 @@ def plan(lobe: Lobe, source, refine: int = 0, grid: int = DEFAULT_GRID) -> Rule:
     points per side).
     """
     if isinstance(source, BitmapRadiance):
-        return Rule("cut", source, light_tree(source), CUT_EPSILON / 4 ** int(refine), 1 << int(refine))
+        return Rule("cut", source, light_tree(source), CUT_EPSILON / 4 ** int(refine), 2 if refine else 1)
     return Rule("grid", source, grid=int(grid) << int(refine))
 
 

@@ -250,8 +250,11 @@ def cached_reference_image(gbuffer, env, assets):
                            image=image.reshape(gbuffer.height, gbuffer.width, 3))
 
 
-def glossy_reference(gbuffer, env, material, assets):
+def glossy_reference(gbuffer, env, material, assets, **options):
     """The convex glossy reference of a group (:func:`harness.render.glossy_reference.cached_glossy_reference_image`).
+
+    ``options`` go to it (``target_accuracy``, ``max_refine``: the refine
+    stage's finer reference).
 
     A plastic's diffuse base is linear in its reflectance (``nonlinear``
     false), and the scene's albedo may be a texture: the reference is made
@@ -262,9 +265,9 @@ def glossy_reference(gbuffer, env, material, assets):
     from ..render.glossy_reference import cached_glossy_reference_image
 
     if material.kind != "plastic":
-        return cached_glossy_reference_image(gbuffer, env, material, assets)
-    black = cached_glossy_reference_image(gbuffer, env, material.mitsuba_bsdf((0.0, 0.0, 0.0)), assets)
-    white = cached_glossy_reference_image(gbuffer, env, material.mitsuba_bsdf((1.0, 1.0, 1.0)), assets)
+        return cached_glossy_reference_image(gbuffer, env, material, assets, **options)
+    black = cached_glossy_reference_image(gbuffer, env, material.mitsuba_bsdf((0.0, 0.0, 0.0)), assets, **options)
+    white = cached_glossy_reference_image(gbuffer, env, material.mitsuba_bsdf((1.0, 1.0, 1.0)), assets, **options)
     samples = black.samples + gbuffer.albedo.astype(np.float64) * (white.samples - black.samples)
     pixels = samples.mean(axis=1)
     image = np.zeros((gbuffer.height * gbuffer.width, 3), np.float64)
@@ -284,7 +287,7 @@ def _z_excess(check: dict, accuracy: float, y: np.ndarray) -> float | None:
     return _finite(excess / stderr) if stderr > 0 else (0.0 if excess <= 0 else None)
 
 
-def exact_judge(gbuffer, env, mitsuba: Judge, why: str, assets) -> tuple[Judge, dict]:
+def exact_judge(gbuffer, env, mitsuba: Judge, why: str, assets, **options) -> tuple[Judge, dict]:
     """The exact-reference judge of a convex group, and its record with the z-test against Mitsuba.
 
     The reference (:func:`harness.render.reference.reference_image`, or for a
@@ -292,13 +295,14 @@ def exact_judge(gbuffer, env, mitsuba: Judge, why: str, assets) -> tuple[Judge, 
     is evaluated at the G-buffer's sub-samples, like the SH images it judges.
     Mitsuba stays the arbiter: ``z_vs_mitsuba`` is the debiased z of the
     reference against the Mitsuba GT of the same pixels (|z| small: they
-    agree within the GT's noise).
+    agree within the GT's noise). ``options``: the glossy reference's
+    (:func:`glossy_reference`).
     """
     from ..metrics import error_statistics_batch
 
     material = assets.spec.material
     if material.is_glossy:
-        ref = glossy_reference(gbuffer, env, material, assets)
+        ref = glossy_reference(gbuffer, env, material, assets, **options)
     else:
         ref = cached_reference_image(gbuffer, env, assets)
     y = ref.pixels[mitsuba.judged]

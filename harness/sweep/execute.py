@@ -12,7 +12,7 @@ from .glossy import glossy_group_images, glossy_rows
 from .images import group_images
 from .plan import Group, Unit
 from .points import run_unit
-from .refine import refine_ground_truths
+from .refine import refine_glossy_reference, refine_ground_truths
 
 
 @dataclass
@@ -36,6 +36,9 @@ def compute_group(group: Group, units: list[Unit], config: SweepConfig):
     t = time.perf_counter()
     refine_ground_truths(ctx, config)
     ctx.seconds["progressive_ground_truth"] = time.perf_counter() - t
+    t = time.perf_counter()
+    refine_glossy_reference(ctx, config)
+    ctx.seconds["progressive_reference"] = time.perf_counter() - t
     extra = group_images(ctx) if group.material == "diffuse" else glossy_group_images(ctx)
     for unit in units:
         t = time.perf_counter()

@@ -1,11 +1,12 @@
-"""The refine stage: progressive ground truth, rendered until it resolves the group's quadrature errors."""
+"""The refine stage: progressive ground truth, rendered until it resolves the group's quadrature errors, and the
+convex glossy reference, recomputed finer while it leaves a glossy point unresolved."""
 
 from __future__ import annotations
 
 import math
 
 from .config import SweepConfig
-from .context import GroupContext, mitsuba_judge
+from .context import GroupContext, exact_judge, mitsuba_judge
 from .glossy import glossy_rows
 from .plan import Group, Unit, iter_group_units
 from .points import unit_rows
@@ -76,3 +77,42 @@ def refine_ground_truths(ctx: GroupContext, config: SweepConfig) -> None:
         judge.noise["progressive"] = record
         if depth == g.max_depth and ctx.reference is None:
             ctx.noise["progressive"] = record
+
+
+# refinements the refine stage may ask of a glossy reference (glossy_reference_image's max_refine)
+GLOSSY_REFERENCE_MAX_REFINE = 2
+
+
+def refine_glossy_reference(ctx: GroupContext, config: SweepConfig) -> None:
+    """A convex glossy group's exact reference, recomputed finer while it leaves a glossy point unresolved.
+
+    A point is resolved when its error exceeds :data:`harness.metrics.RESOLVED_Z`
+    times the reference's stated accuracy. When the smallest error of the
+    group's glossy units is below that, the reference is recomputed with
+    ``target_accuracy`` = smallest / (1.05 RESOLVED_Z) and up to
+    :data:`GLOSSY_REFERENCE_MAX_REFINE` refinements
+    (:func:`harness.render.glossy_reference.glossy_reference_image`; cached on
+    disk like the first), and judges the group instead; the record
+    (``reference_info["progressive"]``) has both accuracies. A mirror's
+    reference (a lookup, its accuracy float32 rounding) is never refined.
+    """
+    from ..metrics import RESOLVED_Z
+
+    material = ctx.spec.material
+    if ctx.reference is None or not material.is_glossy or material.kind == "mirror":
+        return
+    units = list(iter_group_units(config, ctx.group))
+    errors = [r["rel_rmse"] for u in units for r in glossy_rows(ctx, u, config, None, probe=True)
+              if r.get("rel_rmse") is not None]
+    smallest = min(errors) if errors else math.inf
+    accuracy = ctx.reference.accuracy
+    record = {"accuracy": accuracy, "smallest_error": smallest, "refined": False}
+    if smallest <= RESOLVED_Z * accuracy and smallest > 0:
+        target = smallest / (1.05 * RESOLVED_Z)
+        judge, info = exact_judge(ctx.gbuffer, ctx.env, ctx.judges[config.ground_truth.max_depth],
+                                  ctx.reference_info.get("convex", "convex"), ctx.assets, target_accuracy=target,
+                                  max_refine=GLOSSY_REFERENCE_MAX_REFINE)
+        record.update(refined=True, target=target, refined_accuracy=judge.accuracy)
+        ctx.reference, ctx.reference_info = judge, info
+        ctx.noise["gt_noise_rel_rmse"] = judge.accuracy
+    ctx.reference_info["progressive"] = record
