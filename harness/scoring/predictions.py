@@ -148,3 +148,26 @@ def load_envmap(path):
     from ..envmap.io import load_latlong
 
     return load_latlong(path, name=Path(path).stem)
+
+
+def map_size(path) -> tuple[int, int] | None:
+    """(width, height) of a latlong EXR or Radiance HDR from its header, without decoding it (None: unreadable)."""
+    p = Path(path)
+    try:
+        if p.suffix.lower() == ".exr":
+            import OpenEXR
+
+            with OpenEXR.File(str(p), header_only=True) as f:
+                low, high = f.header()["dataWindow"]
+            return int(high[0] - low[0] + 1), int(high[1] - low[1] + 1)
+        with open(p, "rb") as f:  # Radiance: text header, a blank line, then "-Y H +X W"
+            for _ in range(64):
+                line = f.readline(4096)
+                if not line:
+                    return None
+                parts = line.split()
+                if len(parts) == 4 and parts[0] in (b"-Y", b"+Y") and parts[2] in (b"+X", b"-X"):
+                    return int(parts[3]), int(parts[1])
+    except Exception:  # a broken file is reported when it is loaded
+        return None
+    return None

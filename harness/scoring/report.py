@@ -137,6 +137,15 @@ def sections(result) -> list:
                               f"{v['spp']} × {v['passes']}", str(v["pixels"])])
         out.append(("table", ["truth", "sphere", "z", "rel. difference", "Mitsuba noise", "reference accuracy",
                               "spp × passes", "pixels"], table))
+        crossed = [(t["truth"], name, v) for t in checked for name, v in t["validation"].items()
+                   if "transfer_rel_diff" in v]
+        if crossed:
+            out.append(("p", "Where the truth's image came from a texel transfer (one matrix product for every map "
+                             "of its size), the per-map reference that Mitsuba judged above against it:"))
+            out.append(("table", ["truth", "sphere", "rel. difference", "transfer accuracy", "reference accuracy"],
+                        [[truth, name, format_metric(v["transfer_rel_diff"], "rel_rmse"),
+                          format_metric(v["transfer_accuracy"], "rel_rmse"),
+                          format_metric(v["per_map_reference_accuracy"], "rel_rmse")] for truth, name, v in crossed]))
     out.append(("h2", "References"))
     table = []
     for t in result.truths:
@@ -144,6 +153,15 @@ def sections(result) -> list:
             table.append([t["truth"], name, v["method"], format_metric(v["accuracy"], "rel_rmse"),
                           "yes" if v["cache_hit"] else "no"])
     out.append(("table", ["truth", "sphere", "method", "stated accuracy (relative RMS)", "cached"], table))
+    counts = Counter()
+    for t in result.truths:
+        for name, by_method in t.get("prediction_methods", {}).items():
+            for method, n in by_method.items():
+                counts[(name, method)] += n
+    if counts:
+        out.append(("p", "The predictions' images, by how they were made:"))
+        out.append(("table", ["sphere", "method", "predictions"],
+                    [[name, method, str(n)] for (name, method), n in sorted(counts.items())]))
     problems = ([f"unreadable: {e}" for e in result.errors] + [f"failed: {f}" for f in result.failures]
                 + [f"matches no truth: {u}" for u in result.unmatched])
     if problems:

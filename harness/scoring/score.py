@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -77,6 +77,43 @@ class ScoreConfig:
     validate_spp: int = 256
     validate_passes: int = 4
     validate_subpixel: int = 4
+    transfers: bool = True
+    transfer_sizes: frozenset = frozenset()  # map sizes (width, height) scored through texel transfers
+
+
+MAP_BATCH = 64  # maps loaded and imaged at once in a group (a batch of matrix products with transfers)
+
+
+def map_images(setup, protocol, envs, sizes=frozenset()) -> list[dict]:
+    """[{sphere name: SphereImage}] of the lit Environments ``envs``.
+
+    A map whose size is in ``sizes`` (and whose ``to_world`` is the identity)
+    goes through the sphere's texel transfer
+    (:func:`harness.scoring.transfers.texel_transfer`, one matrix product for all
+    of them); every other image is :func:`harness.scoring.references.cached_sphere_image`.
+    """
+    from .references import SphereImage, cached_sphere_image
+    from .transfers import supports, texel_transfer
+
+    out = [{} for _ in envs]
+    identity = np.eye(3)
+    for s in protocol.spheres:
+        by_size = {}
+        for i, env in enumerate(envs):
+            size = (env.width, env.height)
+            if size in sizes and supports(s) and np.array_equal(env.to_world, identity):
+                by_size.setdefault(size, []).append(i)
+            else:
+                out[i][s.name] = cached_sphere_image(setup, s, env)
+        for (width, height), index in by_size.items():
+            t0 = time.perf_counter()
+            transfer = texel_transfer(setup, s, height, width)
+            pixels, accuracy = transfer.images(np.stack([envs[i].bitmap for i in index]))
+            seconds = (time.perf_counter() - t0) / len(index)
+            for k, i in enumerate(index):
+                out[i][s.name] = SphereImage(pixels[k], float(accuracy[k]), transfer.method, seconds,
+                                             transfer.cache_hit)
+    return out
 
 
 # --------------------------------------------------------------------------- one group
@@ -88,7 +125,7 @@ def score_group(group: TruthGroup, units, config: ScoreConfig):
     from ..projection import project
     from . import predictions as predictions_module
     from .protocols import get_protocol
-    from .references import cached_sphere_image, sh_transfer, sphere_setup
+    from .references import sh_transfer, sphere_setup
 
     protocol = get_protocol(config.protocol)
     setup = sphere_setup(protocol)
@@ -96,55 +133,63 @@ def score_group(group: TruthGroup, units, config: ScoreConfig):
     truth_env = load_latlong(group.truth.path, name=group.truth.stem)
     scene_env = protocol.prepare(truth_env)  # linear: the projection and the diagnosis
     lit_env = protocol.lighting(truth_env)  # what the spheres are rendered under (tone-mapped where it says so)
-    truth_images = {s.name: cached_sphere_image(setup, s, lit_env) for s in protocol.spheres}
+    truth_images = map_images(setup, protocol, [lit_env], config.transfer_sizes)[0]
     truth_seconds = time.perf_counter() - t0
-    loaded, errors = [], []
-    for p in units:
-        try:
-            if p.kind == "sh":
-                loaded.append((p, predictions_module.load_sh(p.path, config.convention)))
-            else:
-                loaded.append((p, predictions_module.load_envmap(p.path)))
-        except UserError as error:  # bad input stops the run (exit 2), naming the file
-            raise UserError(f"prediction {p.name}: {error}") from None
-    degrees = [x.degree for _, x in loaded if not hasattr(x, "bitmap")]
+    errors, sh = [], {}
+    for p in units:  # coefficient files first (small): the projection needs their largest degree
+        if p.kind == "sh":
+            try:
+                sh[p.name] = predictions_module.load_sh(p.path, config.convention)
+            except UserError as error:  # bad input stops the run (exit 2), naming the file
+                raise UserError(f"prediction {p.name}: {error}") from None
+    degrees = [x.degree for x in sh.values()]
     projection = project(scene_env, max([2] + degrees)).values if degrees else None
     transfers = {}
-    rows, bands, diagnoses, done = [], [], [], []
-    for p, prediction in loaded:
-        if hasattr(prediction, "bitmap"):
-            env = protocol.lighting(prediction)
-            images = {s.name: cached_sphere_image(setup, s, env) for s in protocol.spheres}
-            pixels = {k: v.pixels for k, v in images.items()}
-            accuracy = {k: v.accuracy for k, v in images.items()}
-            extra = {}
-            degree, convention = None, ""
-        elif protocol.sh_as_map:  # a tone map is not linear in the lighting: the SH radiance as a map first
-            c = prediction.values
-            degree, convention = prediction.degree, prediction.convention
-            env = protocol.sh_lighting(c)
-            images = {s.name: cached_sphere_image(setup, s, env) for s in protocol.spheres}
-            pixels = {k: v.pixels for k, v in images.items()}
-            accuracy = {k: v.accuracy for k, v in images.items()}
-            extra, band_rows = _sh_extras(p, c, projection, setup, protocol, transfers)
-            bands.extend(band_rows)
-            if p.name in group.diagnose:
-                diagnoses.append(_diagnose(p, c, projection, scene_env, convention))
+    rows, bands, diagnoses, done, waiting = [], [], [], [], []
+    methods = {s.name: {} for s in protocol.spheres}  # how the predictions' images were made: {method: count}
+
+    def used(name, method):
+        methods[name][method] = methods[name].get(method, 0) + 1
+
+    def flush():  # the waiting maps' images, a batch at a time (one matrix product per sphere with transfers)
+        images = map_images(setup, protocol, [item[1] for item in waiting], config.transfer_sizes)
+        for (p, _, extra, degree, convention), image in zip(waiting, images):
+            for name, img in image.items():
+                used(name, img.method)
+            done.append((p, {k: v.pixels for k, v in image.items()}, {k: v.accuracy for k, v in image.items()},
+                         extra, degree, convention))
+        waiting.clear()
+
+    for p in units:
+        if p.kind != "sh":
+            try:
+                prediction = predictions_module.load_envmap(p.path)
+            except UserError as error:
+                raise UserError(f"prediction {p.name}: {error}") from None
+            waiting.append((p, protocol.lighting(prediction), {}, None, ""))
         else:
+            prediction = sh[p.name]
             c = prediction.values
             degree, convention = prediction.degree, prediction.convention
-            pixels, accuracy = {}, {}
-            for s in protocol.spheres:
-                key = (s.name, degree)
-                if key not in transfers:
-                    transfers[key] = sh_transfer(setup, s, degree)
-                pixels[s.name] = transfers[key].shade(c)
-                accuracy[s.name] = transfers[key].accuracy
             extra, band_rows = _sh_extras(p, c, projection, setup, protocol, transfers)
             bands.extend(band_rows)
             if p.name in group.diagnose:
                 diagnoses.append(_diagnose(p, c, projection, scene_env, convention))
-        done.append((p, pixels, accuracy, extra, degree, convention))
+            if protocol.sh_as_map:  # a tone map is not linear in the lighting: the SH radiance as a map first
+                waiting.append((p, protocol.sh_lighting(c), extra, degree, convention))
+            else:
+                pixels, accuracy = {}, {}
+                for s in protocol.spheres:
+                    key = (s.name, degree)
+                    if key not in transfers:
+                        transfers[key] = sh_transfer(setup, s, degree)
+                    pixels[s.name] = transfers[key].shade(c)
+                    accuracy[s.name] = transfers[key].accuracy
+                    used(s.name, f"sh-transfer/{transfers[key].method}")
+                done.append((p, pixels, accuracy, extra, degree, convention))
+        if len(waiting) >= MAP_BATCH:
+            flush()
+    flush()
     for s in protocol.spheres:  # every prediction of the sphere at once
         if not done:
             break
@@ -166,13 +211,26 @@ def score_group(group: TruthGroup, units, config: ScoreConfig):
     info = {"truth": group.truth.stem, "path": group.truth.path, "seconds": truth_seconds,
             "spheres": {name: {"accuracy": img.accuracy, "method": img.method, "cache_hit": img.cache_hit,
                                "seconds": img.seconds} for name, img in truth_images.items()},
-            "predictions": len(units)}
+            "predictions": len(units), "prediction_methods": methods}
     if group.validate:
         from .validate import validate_references
 
         info["validation"] = validate_references(protocol, lit_env, spp=config.validate_spp,
                                                  passes=config.validate_passes, subpixel=config.validate_subpixel)
+        for name, image in truth_images.items():  # Mitsuba judged the per-map reference: the transfer against it
+            if image.method.startswith("texel-transfer") and name in info["validation"]:
+                from .references import sphere_image
+
+                ref = sphere_image(setup, protocol.sphere(name), lit_env)
+                info["validation"][name].update({
+                    "transfer_rel_diff": _rel_diff(image.pixels, ref.pixels), "transfer_accuracy": image.accuracy,
+                    "per_map_reference_accuracy": ref.accuracy})
     yield {"rows": rows, "bands": bands, "truth": info, "diagnoses": diagnoses, "errors": errors}
+
+
+def _rel_diff(a, b) -> float:
+    scale = math.sqrt(float(np.mean(np.square(b))))
+    return math.sqrt(float(np.mean(np.square(np.asarray(a) - np.asarray(b))))) / scale if scale > 0 else 0.0
 
 
 def _band_index(n: int) -> np.ndarray:
@@ -276,6 +334,34 @@ class ScoreResult:
         return failed
 
 
+def _transfer_sizes(protocol, truths, predictions) -> frozenset:
+    """The map sizes of the run with enough images for texel transfers (:func:`harness.scoring.transfers.transfer_sizes`).
+
+    Counted from the files' headers, after the protocol's resize: every truth
+    and envmap prediction, and the SH predictions a protocol writes as maps.
+    """
+    from .predictions import map_size
+    from .transfers import transfer_sizes
+
+    counts = {}
+
+    def count(size):
+        if size is not None:
+            counts[size] = counts.get(size, 0) + 1
+
+    def prepared(path):
+        return tuple(protocol.envmap_size) if protocol.envmap_size else map_size(path)
+
+    for t in truths:
+        count(prepared(t.path))
+    for p in predictions:
+        if p.kind != "sh":
+            count(prepared(p.path))
+        elif protocol.sh_as_map:
+            count(tuple(protocol.envmap_size or (256, 128)))
+    return transfer_sizes(counts)
+
+
 def parse_thresholds(items, protocol) -> dict:
     """``METRIC=VALUE`` or ``SPHERE.METRIC=VALUE`` texts -> {key: float}; bad text is a UserError."""
     out = {}
@@ -341,6 +427,8 @@ def score(truths, predictions_folder, *, protocol: str = "shbench", convention: 
     for p in matched:
         by_truth.setdefault(p.truth, []).append(p)
     used = [t for t in truth_list if t.stem in by_truth]
+    if config.transfers:
+        config = replace(config, transfer_sizes=_transfer_sizes(proto, used, matched))
     check = set(validation_sample(len(used), int(validate)))
     sh_names = [p.name for p in matched if p.kind == "sh"]
     limit = min(len(sh_names), config.diagnose_limit) if config.diagnose else 0
