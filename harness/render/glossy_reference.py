@@ -53,7 +53,7 @@ whole), each by the rule :func:`plan` gives it:
   (:mod:`harness.render.light_cuts`): a block is taken as its four children's
   sum, extrapolated by their difference to its centre, unless that difference
   exceeds :data:`CUT_EPSILON` times the sub-sample's first estimate, the block
-  straddles the horizon with as much in it, or it lies within two lobe widths
+  straddles the horizon with ten times as much in it, or it lies within two lobe widths
   of the lobe's axis (the reflection of ``wo``; the normal for a diffuse lobe)
   and is wider than a quarter of the lobe. The texture under a narrow lobe is
   so resolved to its cells, and a sun to its texels, at a few thousand BSDF

@@ -45,6 +45,10 @@ MAX_DEPTH = 7
 CORE_RATIO = 4.0
 # the first walk, whose sum only sets each sub-sample's threshold, stops at blocks of radius width / this
 ESTIMATE_CORE_RATIO = 2.0
+# a block straddling the horizon is opened while it holds more than this many thresholds (measured on four
+# maps and materials: 10 gave the errors of 1 within 10 % at 18 % less time; never opening them by this test
+# raised forest's ggx 0.2 error from 6.3e-5 to 6.8e-5 and courtyard's plastic from 3.8e-5 to 4.4e-5)
+STRADDLE_FACTOR = 10.0
 
 
 def _subtree_sizes(depth: int) -> list[int]:
@@ -133,11 +137,13 @@ class LightTree:
             empty = np.linalg.norm(direction, axis=1) <= 0
             direction[empty] = level_centre.reshape(-1, 3)[empty]
             direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+            radius = self._half_diagonal(y, 1 << level, rows, cols)
             if level == 0:
-                radius = self._cell_radius(y, rows, cols)
                 cell[index] = np.where((y < rows) & (x < cols), y * cols + x, 0)
-            else:
-                radius = self._radius(direction, y, x, 1 << level, rows, cols, width)
+            else:  # the centre is not the block's middle: add how far it is from it
+                middle = level_centre.reshape(-1, 3)
+                middle = middle / np.maximum(np.linalg.norm(middle, axis=1, keepdims=True), 1e-300)
+                radius = radius + np.arccos(np.clip(np.sum(middle * direction, axis=1), -1.0, 1.0))
             packed_a[index, :3] = direction @ self.to_world.T
             packed_a[index, 3] = radius
             packed_b[index, :3] = g[:, :3]
@@ -157,27 +163,14 @@ class LightTree:
         self._device = None
 
     @staticmethod
-    def _cell_radius(y, rows, cols):
-        """Half the diagonal [rad] of sub-cells in row ``y``: theta side pi / rows, phi side 2 pi / cols at the
-        row's largest sin(theta)."""
+    def _half_diagonal(y, size, rows, cols):
+        """Half the diagonal [rad] of blocks of ``size`` sub-cells in block row ``y``: theta side size pi / rows,
+        phi side size 2 pi / cols at the rows' largest sin(theta) (an upper bound of the angle from the block's
+        middle to its corners)."""
         d_theta = math.pi / rows
-        theta_far = np.clip(np.where((y + 1) * d_theta < 0.5 * math.pi, (y + 1) * d_theta,
-                                     np.maximum(y * d_theta, 0.5 * math.pi)), 0.0, math.pi)
-        return 0.5 * np.hypot(d_theta, np.sin(theta_far) * 2.0 * math.pi / cols)
-
-    @staticmethod
-    def _radius(direction, y, x, size, rows, cols, width):
-        """The largest angle [rad] from each block's direction to its rectangle's corners and edge midpoints."""
-        from ..conventions import uv_to_direction
-
-        worst = np.zeros(direction.shape[0])
-        for fy in (0.0, 0.5, 1.0):
-            for fx in (0.0, 0.5, 1.0):
-                row = np.minimum((y + fy) * size, rows) / rows  # v in [0, 1] over the cells' theta range
-                col = (x + fx) * size / cols
-                d = uv_to_direction(col + 0.5 / width, row)
-                worst = np.maximum(worst, np.arccos(np.clip(np.sum(d * direction, axis=1), -1.0, 1.0)))
-        return worst
+        top, bottom = y * size * d_theta, np.minimum((y + 1) * size, rows) * d_theta
+        far = np.where(bottom < 0.5 * math.pi, bottom, np.where(top > 0.5 * math.pi, top, 0.5 * math.pi))
+        return 0.5 * np.hypot(np.maximum(bottom - top, 0.0), np.sin(far) * size * 2.0 * math.pi / cols)
 
     def device(self):
         """(A, B, C, skip, cell, texels, to_world): the tree as Dr.Jit arrays (made once)."""
@@ -207,7 +200,7 @@ def cut_sum(bsdf, ctx, frame, si, axis, width: float, tree: LightTree, epsilon: 
     Every step opens a block or takes it: the block's centre and its four
     children's are evaluated; a block is opened when the two estimates differ by
     more than the threshold (a posteriori), when it straddles the horizon with
-    more than the threshold in it, or when it lies near the lobe's axis and is
+    more than :data:`STRADDLE_FACTOR` thresholds in it, or when it lies near the lobe's axis and is
     wider than the lobe over :data:`CORE_RATIO`; else its children's sum is
     taken, extrapolated where the children are blocks (``extrapolate``: the
     centre's error being second order in the block's size, children +
@@ -302,7 +295,7 @@ def cut_sum(bsdf, ctx, frame, si, axis, width: float, tree: LightTree, epsilon: 
             refine = (stride > 1) & front & (d - a.w < 2.0 * width) & (a.w * core > width)
             if threshold is not None:
                 refine |= (stride > 1) & front & ((dr.abs(lum(parts - whole)) > threshold)
-                                                  | (straddle & (dr.abs(lum(whole)) > threshold)))
+                                                  | (straddle & (dr.abs(lum(whole)) > threshold * STRADDLE_FACTOR)))
             take = parts
             if extrapolate:  # not at the cells: the texture within a cell is no smooth function of its size
                 take = dr.select(stride > 1, parts + (parts - whole) * (1.0 / 3.0), parts)
