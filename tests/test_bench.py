@@ -183,7 +183,7 @@ def test_targets_are_listed_and_scaled_runs_carry_none_of_the_timing_targets(res
 def test_full_size_cases_carry_the_issue_targets():
     targets = {c.id: c.target_s for c in default_cases() if c.target_s is not None}
     assert targets == {"quadrature/1024x512/L8": 0.010, "quadrature/4096x2048/L32": 1.0,
-                       "shade/1920x1080/L4": 0.006, "score/shbench/N400": 120.0,
+                       "shade/1920x1080/L4": 0.006, "score/shbench/N400": 120.0, "score/shbench-envmap/N200": 60.0,
                        "glossy-reference/128x128/ggx-0.3": 2.0}
 
 

@@ -257,6 +257,11 @@ def default_cases(*, scale: float = 1.0, large: bool = False) -> list[Case]:
     cases.append(Case(f"score/shbench/N{n_score}", "score",
                       {"n_predictions": n_score, "truth_size": None if full else [px(1024), px(512)]},
                       600.0 * n_score / 2000 if full else None))
+    n_maps = 200 if full else 4  # envmap predictions at 256 x 128: texel transfers (24 or more of a size)
+    cases.append(Case(f"score/shbench-envmap/N{n_maps}", "score",
+                      {"n_predictions": n_maps, "kind": "envmap", "map_size": [px(256), px(128)],
+                       "truth_size": None if full else [px(1024), px(512)]},
+                      600.0 * n_maps / 2000 if full else None))
     from .glossy import glossy_cases  # issue 29: glossy SH shading beside diffuse, and the glossy reference
 
     cases += glossy_cases(px, full)

@@ -77,6 +77,7 @@ class TexelTransfer:
     method: str
     seconds: float = 0.0
     cache_hit: bool = False
+    _coarse: np.ndarray | None = None
 
     def images(self, bitmaps) -> tuple[np.ndarray, np.ndarray]:
         """(pixels (N, P, 3) float64, stated accuracies (N,)) of N bitmaps (N, H, W, 3) of this size."""
@@ -87,7 +88,9 @@ class TexelTransfer:
         columns = np.ascontiguousarray(b.reshape(n, -1, 3).transpose(1, 0, 2).reshape(-1, 3 * n))
         pixels = (self.matrix @ columns).reshape(-1, n, 3).transpose(1, 0, 2).astype(np.float64)
         b64 = columns.astype(np.float64)
-        coarse = (self.matrix[self.pick].astype(np.float64) @ b64).reshape(-1, n, 3)
+        if self._coarse is None:  # the check pixels' rows in float64, once
+            object.__setattr__(self, "_coarse", np.asarray(self.matrix[self.pick], np.float64))
+        coarse = (self._coarse @ b64).reshape(-1, n, 3)
         fine = (self.fine @ b64).reshape(-1, n, 3)
         got = pixels[:, self.pick].transpose(1, 0, 2)
         accuracy = np.array([ACCURACY_SAFETY * (_rel_rmse(coarse[:, i], fine[:, i]) + _rel_rmse(got[:, i],
