@@ -207,23 +207,27 @@ def sh_exact_transfer(gbuffer, material, degree: int, *, eye, grid: int | None =
     wo = ref.view_directions(gbuffer, eye).reshape(-1, 3)
     bsdf = mi.load_dict(_white(spec) if plastic else spec)
     albedo = gbuffer.albedo.reshape(-1, 3).astype(np.float64)
-    out = np.zeros((normals.shape[0], 3, k), np.float64)
-    chunk = max(1, ref.SAMPLE_CHUNK // 4)
+    per_pixel = np.zeros((m_pixels, 3, k), np.float64)  # (M, 3, K): sub-samples averaged chunk by chunk
+    chunk = max(1, ref.SAMPLE_CHUNK // 4 // s)  # whole pixels a chunk
     grids = []
-    for start in range(0, normals.shape[0], chunk):
-        sl = slice(start, start + chunk)
+    for first in range(0, m_pixels, chunk):
+        pixels = slice(first, min(m_pixels, first + chunk))
+        sl = slice(pixels.start * s, pixels.stop * s)
+        parts = []
         if spec["type"] in ref.SMOOTH_TYPES:
-            out[sl] = _mirror_transfer(bsdf, normals[sl], wo[sl], degree, channels)
-            continue
-        for lobe in ref.lobes(spec):
-            lobe_rule, points = sh_exact_rule(lobe.alpha, degree)
-            points = points if grid is None else int(grid)
-            grids.append(points)
-            part = _lobe_transfer(bsdf, lobe, normals[sl], wo[sl], points, degree, channels, lobe_rule=lobe_rule)
-            if plastic and lobe.alpha is None:  # the diffuse base: white transfer x the sub-sample's albedo
-                part = part * albedo[sl, :, None]
-            out[sl] += part
-    per_pixel = out.reshape(m_pixels, s, 3, k).mean(axis=1)  # (M, 3, K)
+            parts.append(_mirror_transfer(bsdf, normals[sl], wo[sl], degree, channels))
+        else:
+            for lobe in ref.lobes(spec):
+                lobe_rule, points = sh_exact_rule(lobe.alpha, degree)
+                points = points if grid is None else int(grid)
+                grids.append(points)
+                part = _lobe_transfer(bsdf, lobe, normals[sl], wo[sl], points, degree, channels,
+                                      lobe_rule=lobe_rule)
+                if plastic and lobe.alpha is None:  # the diffuse base: white transfer x the sub-sample's albedo
+                    part = part * albedo[sl, :, None]
+                parts.append(part)
+        for part in parts:  # (n, 1 or 3, K): one channel broadcasts to the three
+            per_pixel[pixels] += part.reshape(-1, s, part.shape[1], k).mean(axis=1)
     return Transfer(np.ascontiguousarray(np.moveaxis(per_pixel, 1, 0), dtype=np.float32), "glossy",
                     provenance={"method": "sh-exact-brdf", "grids": sorted(set(grids)), "degree": degree})
 
