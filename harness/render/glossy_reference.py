@@ -234,16 +234,32 @@ def _mirror(bsdf, radiance, normals: np.ndarray, wo: np.ndarray) -> np.ndarray:
     return _to_numpy(dr.select(ok, mi.Vector3f(weight.x * lw.x, weight.y * lw.y, weight.z * lw.z), 0.0), count)
 
 
-def lobes(material) -> list[Lobe]:
-    """The components of ``material`` (:func:`bsdf_dict`): one glossy lobe, or a plastic's coat and diffuse base."""
+def lobes(material, components=None) -> list[Lobe]:
+    """The components of ``material`` (:func:`bsdf_dict`): one glossy lobe, or a plastic's coat and diffuse base.
+
+    A plastic whose base reflectance is 0 has the coat alone. ``components``
+    (Mitsuba component indices) keeps only those (a plastic's 0: the coat, 1:
+    the base).
+    """
     spec = bsdf_dict(material)
     if spec["type"] in SMOOTH_TYPES:
         return []
     ggx = spec.get("distribution", "beckmann") == "ggx"
     alpha = float(spec.get("alpha", 0.1))
     if spec["type"] == "roughconductor":
-        return [Lobe(None, alpha, ggx)]
-    return [Lobe(0, alpha, ggx), Lobe(1, None, ggx)]  # roughplastic: the coat, then the diffuse base
+        found = [Lobe(None, alpha, ggx)]
+    else:  # roughplastic: the coat, then the diffuse base
+        found = [Lobe(0, alpha, ggx)] + ([] if _black(spec.get("diffuse_reflectance", 0.5)) else [Lobe(1, None, ggx)])
+    if components is not None:
+        found = [lobe for lobe in found if lobe.component in tuple(components)]
+    return found
+
+
+def _black(value) -> bool:
+    """Whether a Mitsuba reflectance (a number or an ``rgb`` dict) is exactly 0."""
+    if isinstance(value, dict):
+        return value.get("type") == "rgb" and not np.any(np.asarray(value.get("value", 1.0), np.float64))
+    return isinstance(value, (int, float)) and float(value) == 0.0
 
 
 @dataclass(frozen=True)
@@ -324,7 +340,7 @@ def lobe_radiance(bsdf, lobe: Lobe, radiance, normals, wo, *, grid: int = DEFAUL
     return out
 
 
-def glossy_radiance(material, radiance, normals, wo, *, grid: int = DEFAULT_GRID, refine: int = 0,
+def glossy_radiance(material, radiance, normals, wo, *, grid: int = DEFAULT_GRID, refine: int = 0, components=None,
                     sample_chunk: int = SAMPLE_CHUNK) -> np.ndarray:
     """Outgoing radiance I (N, 3) float64 [W m^-2 sr^-1] of ``material`` at N surface points, one rule.
 
@@ -341,7 +357,9 @@ def glossy_radiance(material, radiance, normals, wo, *, grid: int = DEFAULT_GRID
     refine : int
         0: the rule of :func:`plan`; k: its k-th refinement, for the accuracy
         check: the cut's threshold over 4^k with the cells it reaches split
-        2^k x 2^k, or 2^k times the grid points per side.
+        2 x 2, or 2^k times the grid points per side.
+    components : sequence of int or None
+        Only these BSDF components (:func:`lobes`).
     """
     import mitsuba as mi
 
@@ -363,7 +381,7 @@ def glossy_radiance(material, radiance, normals, wo, *, grid: int = DEFAULT_GRID
             sl = slice(start, start + sample_chunk)
             out[sl] = _mirror(bsdf, source, n[sl], w[sl])
         return out
-    for lobe in lobes(spec):
+    for lobe in lobes(spec, components):
         out += lobe_radiance(bsdf, lobe, source, n, w, grid=grid, refine=refine, sample_chunk=sample_chunk)
     return out
 
@@ -453,8 +471,8 @@ def _mirror_rounding(material, source, normals: np.ndarray, wo: np.ndarray, valu
     return float(np.sqrt(np.mean((values - exact) ** 2)) / denom) if denom > 0 else 0.0
 
 
-def glossy_reference_image(gbuffer, radiance, material, *, eye, grid: int = DEFAULT_GRID, check: bool = True,
-                           check_samples: int = CHECK_SAMPLES, target_accuracy: float = TARGET_ACCURACY,
+def glossy_reference_image(gbuffer, radiance, material, *, eye, grid: int = DEFAULT_GRID, components=None,
+                           check: bool = True, check_samples: int = CHECK_SAMPLES, target_accuracy: float = TARGET_ACCURACY,
                            max_refine: int = MAX_REFINE) -> GlossyReferenceImage:
     """Glossy (or mirror) reference of a G-buffer: I(x, wo) at every sub-sample, mean per pixel.
 
@@ -472,6 +490,8 @@ def glossy_reference_image(gbuffer, radiance, material, *, eye, grid: int = DEFA
         sub-sample points from its hit point to it.
     grid : int
         Lobe-grid points per side of the first rule.
+    components : sequence of int or None
+        Only these BSDF components (:func:`lobes`; a plastic's 1: its base alone).
     check : bool
         True: recompute the pixels of about ``check_samples`` sub-samples (evenly
         strided pixels) with the next refinement and state
@@ -499,18 +519,19 @@ def glossy_reference_image(gbuffer, radiance, material, *, eye, grid: int = DEFA
     pixel_pick = _check_subset(count, max(1, int(check_samples) // s))
     pick = (pixel_pick[:, None] * s + np.arange(s)[None, :]).ravel()
     refine = 0
-    values = glossy_radiance(spec, source, normals, wo, grid=grid, refine=refine)
+    values = glossy_radiance(spec, source, normals, wo, grid=grid, refine=refine, components=components)
     accuracy = math.nan
     if check and spec["type"] in SMOOTH_TYPES:
         accuracy = _mirror_rounding(spec, source, normals[pick], wo[pick], values[pick])
     elif check:
         while True:
-            fine = glossy_radiance(spec, source, normals[pick], wo[pick], grid=grid, refine=refine + 1)
+            fine = glossy_radiance(spec, source, normals[pick], wo[pick], grid=grid, refine=refine + 1,
+                                   components=components)
             accuracy = ACCURACY_SAFETY * _pixel_rel_rmse(values[pick], fine, s)
             if accuracy <= target_accuracy or refine >= max_refine:
                 break
             refine += 1
-            values = glossy_radiance(spec, source, normals, wo, grid=grid, refine=refine)
+            values = glossy_radiance(spec, source, normals, wo, grid=grid, refine=refine, components=components)
     samples = values.reshape(count, s, 3)
     pixels = samples.mean(axis=1)
     image = np.zeros((gbuffer.height * gbuffer.width, 3), np.float64)

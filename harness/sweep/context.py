@@ -257,24 +257,32 @@ def glossy_reference(gbuffer, env, material, assets, **options):
     stage's finer reference).
 
     A plastic's diffuse base is linear in its reflectance (``nonlinear``
-    false), and the scene's albedo may be a texture: the reference is made
-    with a black and a white base and mixed per sub-sample by the G-buffer's
-    albedo, ``I = I_0 + a (I_1 - I_0)``, so a spatially varying albedo (the
-    Poke ball's) is the one Mitsuba renders.
+    false), and the scene's albedo may be a texture: the reference is the
+    coat (the plastic with a black base) plus the white base alone (Mitsuba's
+    component 1) scaled per sub-sample by the G-buffer's albedo,
+    ``I = I_coat + a I_base``, so a spatially varying albedo (the Poke ball's)
+    is the one Mitsuba renders.
     """
     from ..render.glossy_reference import cached_glossy_reference_image
 
     if material.kind != "plastic":
         return cached_glossy_reference_image(gbuffer, env, material, assets, **options)
     black = cached_glossy_reference_image(gbuffer, env, material.mitsuba_bsdf((0.0, 0.0, 0.0)), assets, **options)
-    white = cached_glossy_reference_image(gbuffer, env, material.mitsuba_bsdf((1.0, 1.0, 1.0)), assets, **options)
-    samples = black.samples + gbuffer.albedo.astype(np.float64) * (white.samples - black.samples)
+    white = cached_glossy_reference_image(gbuffer, env, material.mitsuba_bsdf((1.0, 1.0, 1.0)), assets,
+                                          components=(1,), **options)  # the white base alone: the coat is black's
+    base = gbuffer.albedo.astype(np.float64) * white.samples
+    samples = black.samples + base
     pixels = samples.mean(axis=1)
+    # each part's stated relative error, on its own size, over the sum's (triangle inequality)
+    norm = float(np.sqrt(np.mean(pixels * pixels)))
+    parts = (black.accuracy_rel_rmse * float(np.sqrt(np.mean(black.pixels ** 2)))
+             + white.accuracy_rel_rmse * float(np.sqrt(np.mean(base.mean(axis=1) ** 2))))
+    accuracy = parts / norm if norm > 0 else max(black.accuracy_rel_rmse, white.accuracy_rel_rmse)
     image = np.zeros((gbuffer.height * gbuffer.width, 3), np.float64)
     image[gbuffer.pixel_index] = pixels
     return replace(white, pixels=pixels, image=image.reshape(gbuffer.height, gbuffer.width, 3), samples=samples,
-                   accuracy_rel_rmse=max(black.accuracy_rel_rmse, white.accuracy_rel_rmse),
-                   seconds=black.seconds + white.seconds, method=f"{white.method}, base mixed by the albedo",
+                   accuracy_rel_rmse=accuracy, seconds=black.seconds + white.seconds,
+                   method=f"{black.method} + the white base x the albedo",
                    continuous=np.asarray(black.continuous) & np.asarray(white.continuous),
                    cache_hit=black.cache_hit and white.cache_hit)
 
