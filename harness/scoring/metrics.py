@@ -114,14 +114,20 @@ def psnr(truth, estimate, mask=None, *, peak: float | None = None) -> float:
     return float(_psnr(np.mean((x - y) ** 2, axis=(0, 1))[None], float(y.max()) if peak is None else peak)[0])
 
 
-def _angular(y: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """(P,) mean angle [degrees] of (P, M, 3) estimates against (1 or P, M, 3) truths."""
+def _pixel_angles(y: np.ndarray, x: np.ndarray):
+    """(angle [degrees], defined) (P, M) per pixel of (P, M, 3) estimates against (1 or P, M, 3) truths;
+    a pixel is defined where neither RGB vector is zero."""
     y = np.broadcast_to(y, x.shape)
     cross = np.cross(x, y)
     sin = np.sqrt(np.einsum("pmc,pmc->pm", cross, cross))
     cos = np.einsum("pmc,pmc->pm", x, y)
     defined = (np.einsum("pmc,pmc->pm", x, x) > 0) & (np.einsum("pmc,pmc->pm", y, y) > 0)
-    angle = np.degrees(np.arctan2(sin, cos))
+    return np.degrees(np.arctan2(sin, cos)), defined
+
+
+def _angular(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(P,) mean angle [degrees] over the defined pixels of (P, M, 3) estimates against (1 or P, M, 3) truths."""
+    angle, defined = _pixel_angles(y, x)
     count = defined.sum(axis=1)
     total = np.where(defined, angle, 0.0).sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -197,14 +203,8 @@ def image_metrics_batch(truth, estimates, *, peak: float | None = None,
 
 def _angular_capped(y: np.ndarray, x: np.ndarray) -> np.ndarray:
     """(P,) StyleLight's angular error: mean over all pixels of min(angle, 90°), undefined pixels 0° [degrees]."""
-    y = np.broadcast_to(y, x.shape)
-    cross = np.cross(x, y)
-    sin = np.sqrt(np.einsum("pmc,pmc->pm", cross, cross))
-    cos = np.einsum("pmc,pmc->pm", x, y)
-    defined = (np.einsum("pmc,pmc->pm", x, x) > 0) & (np.einsum("pmc,pmc->pm", y, y) > 0)
-    angle = np.minimum(np.degrees(np.arctan2(sin, cos)), 90.0)
-    m = max(x.shape[1], 1)
-    return np.where(defined, angle, 0.0).sum(axis=1) / m
+    angle, defined = _pixel_angles(y, x)
+    return np.where(defined, np.minimum(angle, 90.0), 0.0).sum(axis=1) / max(x.shape[1], 1)
 
 
 @dataclass(frozen=True)
