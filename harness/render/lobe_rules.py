@@ -24,26 +24,11 @@ DIFFUSE_WIDTH = 0.5
 """The width (radians, like alpha) a diffuse lobe's blocks are sized for."""
 
 
-def _grid_point(m, k, n: int, nodes):
-    """(s, x, w) of point k (UInt32) of an n x n product rule on [0, 1]^2 (s fastest).
-
-    s: the midpoint rule (exact for trigonometric polynomials: s is an azimuth);
-    x: the Gauss-Legendre node ``nodes[row]`` of the n-point rule on [0, 1], w its weight
-    (``nodes``: a Dr.Jit Float of 2 n values, nodes then weights).
-    """
-    import drjit as dr
-
-    row = k // n
-    col = k - row * n
-    x = dr.gather(m.Float, nodes, row)
-    w = dr.gather(m.Float, nodes, row + n)
-    return (m.Float(col) + 0.5) * (1.0 / n), x, w
-
-
 def _grid_table(m, n: int, glossy: bool):
     """Per grid point k of the n x n rule, RGBA-packed float32 (sin phi, cos phi, x', w') (Dr.Jit Float, 4 n^2).
 
-    phi = 2 pi s; glossy: x' = r(x) (:func:`_stretch`), w' = w r'(x) / n; diffuse: x' = x, w' = w / n.
+    phi = 2 pi s; glossy: x' = r(x) = 1 - (1 - x)^3 (the nodes crowd towards the horizon end, x = 1, where
+    G1(wi) falls), w' = w r'(x) / n; diffuse: x' = x, w' = w / n.
     """
     t, w = np.polynomial.legendre.leggauss(int(n))
     x, w = 0.5 * (t + 1.0), 0.5 * w
@@ -57,11 +42,6 @@ def _grid_table(m, n: int, glossy: bool):
         xs, ws = xx, ww / n
     table = np.stack([np.sin(2 * np.pi * ss), np.cos(2 * np.pi * ss), xs, ws], axis=-1).reshape(-1, 4)
     return m.Float(backend.aligned(table.ravel(), np.float32))
-
-
-def _gauss_table(m, n: int):
-    t, w = np.polynomial.legendre.leggauss(int(n))
-    return m.Float(backend.aligned(np.concatenate([0.5 * (t + 1.0), 0.5 * w]), np.float32))
 
 
 def _tan2_to_cdf(tan2, alpha2: float, ggx: bool):
@@ -84,28 +64,6 @@ def _horizon_cdf(wo, cos_p, sin_p, alpha2: float, ggx: bool):
     d = wo.z
     t = (dr.sqrt(dr.fma(c, c, d * d)) + c) * dr.rcp(d)
     return _tan2_to_cdf(t * t, alpha2, ggx)
-
-
-def _stretch(x):
-    """r(x) = 1 - (1 - x)^3: the lobe grid's nodes crowd towards the horizon end (x = 1), where G1(wi) falls."""
-    y = 1.0 - x
-    return 1.0 - y * y * y
-
-
-def _stretch_derivative(x):
-    y = 1.0 - x
-    return 3.0 * y * y
-
-
-def _half_vector(sin_p, cos_p, t, alpha2: float, ggx: bool):
-    """Microfacet normal (local frame) at azimuth (sin, cos) and CDF value t (:func:`_tan2_to_cdf` inverted)."""
-    import drjit as dr
-    import mitsuba as mi
-
-    tan2 = alpha2 * (t / (1.0 - t) if ggx else -dr.log(1.0 - t))
-    cos_t = dr.rsqrt(1.0 + tan2)
-    sin_t = dr.safe_sqrt(1.0 - cos_t * cos_t)
-    return mi.Vector3f(sin_t * cos_p, sin_t * sin_p, cos_t)
 
 
 def _surface(normals: np.ndarray, wo: np.ndarray):
