@@ -125,18 +125,14 @@ def _write_error_maps(result: GateResult, folder: Path) -> list[str]:
         for d in q.degrees:
             if ("accuracy", f"{q.group.label} L{d}") in failed:
                 save(f"accuracy__{slug(q.group.label)}__L{d}", q.group, q.shaded[:, :, d])
-    for p in m.exact:
-        for i, d in enumerate(p.degrees):
-            if ("exact", f"{p.group.label} L{d}") in failed:
-                save(f"exact__{slug(p.group.label)}__L{d}", p.group, p.shaded[:, :, i])
-        if ("validation", f"{p.group.label} reference") in failed:
-            save(f"validation__{slug(p.group.label)}__reference", p.group, p.reference)
-    for p in m.glossy:
-        for i, d in enumerate(p.degrees):
-            if ("glossy", f"{p.group.label} L{d}") in failed:
-                save(f"glossy__{slug(p.group.label)}__L{d}", p.group, p.shaded[:, :, i])
-        if ("validation", f"{p.group.label} glossy reference") in failed:
-            save(f"validation__{slug(p.group.label)}__glossy_reference", p.group, p.reference)
+    # the exact and the glossy references' points: per degree, and the reference's own validation
+    for rule, points, reference in (("exact", m.exact, "reference"), ("glossy", m.glossy, "glossy reference")):
+        for p in points:
+            for i, d in enumerate(p.degrees):
+                if (rule, f"{p.group.label} L{d}") in failed:
+                    save(f"{rule}__{slug(p.group.label)}__L{d}", p.group, p.shaded[:, :, i])
+            if ("validation", f"{p.group.label} {reference}") in failed:
+                save(f"validation__{slug(p.group.label)}__{slug(reference)}", p.group, p.reference)
     for p in m.external:
         if ("byo", f"{p.group.label} L{p.degree}") in failed:
             save(f"byo__{slug(p.group.label)}", p.group, p.image[p.group.mask])
