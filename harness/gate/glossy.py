@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .points import ErrorPoint, Group, error_point
+from .points import ErrorPoint, Group, ReferenceBounds, error_point
 
 FURNACE_NODES = 256
 """Exact albedos the white-furnace reference interpolates between (:func:`furnace_albedo`)."""
@@ -60,7 +60,7 @@ MISTAKES = {
 
 
 @dataclass
-class GlossyPoint:
+class GlossyPoint(ReferenceBounds):
     """SH glossy shading at every degree 0..L of one convex group against its reference.
 
     ``validation`` is the reference against Mitsuba (on the judged pixels one
@@ -81,12 +81,6 @@ class GlossyPoint:
     coefficients: np.ndarray  # ((L+1)^2, 3) the exact projection shaded
     seconds: float = 0.0
     reference_method: str = ""
-
-    def resolved(self, degree: int, fraction: float) -> bool:
-        return self.accuracy <= fraction * self.errors[degree]
-
-    def upper(self, degree: int) -> float:
-        return self.errors[degree] + self.accuracy
 
     @property
     def z_excess(self) -> float:

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import UserError
 from .config import GateConfig, Lighting, SceneRef
-from .points import ErrorPoint, Group, error_point, error_points  # noqa: F401  (re-exported)
+from .points import ErrorPoint, Group, ReferenceBounds, error_point, error_points  # noqa: F401  (re-exported)
 
 
 @dataclass
@@ -111,7 +111,7 @@ class ExternalPoint:
 
 
 @dataclass
-class ExactPoint:
+class ExactPoint(ReferenceBounds):
     """SH at every degree 0..L of a convex group against the exact reference (no GT noise).
 
     ``validation`` is the reference itself against Mitsuba (its z-test, on the
@@ -127,13 +127,6 @@ class ExactPoint:
     shaded: np.ndarray  # (M, 3, D) SH radiance of the judged pixels
     seconds: float = 0.0
     method: str = ""
-
-    def resolved(self, degree: int, fraction: float) -> bool:
-        return self.accuracy <= fraction * self.errors[degree]
-
-    def upper(self, degree: int) -> float:
-        """Upper bound of the true error: measured plus the reference's accuracy."""
-        return self.errors[degree] + self.accuracy
 
     def to_dict(self) -> dict:
         return {"errors": {f"L{d}": e for d, e in self.errors.items()}, "accuracy": self.accuracy,

@@ -108,3 +108,23 @@ def error_points(group: Group, estimates: np.ndarray) -> list[ErrorPoint]:
                        float(s["mse_debiased_stderr"][p]), float(noise_se[p]), mean_square,
                        float(s["gt_noise_rel_rmse"][p]), float(s["debiased_z"][p]))
             for p in range(estimates.shape[-1])]
+
+
+class ReferenceBounds:
+    """What a point judged against a noiseless reference of stated accuracy says of its errors.
+
+    For the dataclasses with ``errors`` (degree -> relative RMS error against
+    the reference) and ``accuracy`` (the reference's own stated relative RMS
+    accuracy): the exact irradiance points and the glossy points.
+    """
+
+    errors: dict
+    accuracy: float
+
+    def resolved(self, degree: int, fraction: float) -> bool:
+        """The reference's accuracy is at most ``fraction`` of the error at ``degree``."""
+        return self.accuracy <= fraction * self.errors[degree]
+
+    def upper(self, degree: int) -> float:
+        """Upper bound of the true error: measured plus the reference's accuracy."""
+        return self.errors[degree] + self.accuracy
