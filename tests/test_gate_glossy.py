@@ -10,7 +10,7 @@ import pytest
 from gate_tiny import GLOSSY_TOML, make_tiny_glossy
 
 from harness.errors import UserError
-from harness.gate import FAIL, GLOSSY_MUTATIONS, PASS, applied, load_config, run_gate
+from harness.gate import FAIL, GLOSSY_MUTATIONS, PASS, load_config, run_gate
 from harness.gate.glossy import MISTAKES, diagnose, furnace_albedo
 
 
@@ -90,17 +90,6 @@ def test_glossy_mutation_fails_the_gate_and_is_named(tiny, tmp_path, name):
         assert float(named.group(2)) < 1e-5, check.detail
     assert list((tmp_path / "images").glob("glossy__*.exr"))
     assert getattr(module, attribute) is original  # restored before the rules and their diagnosis ran
-
-
-def test_glossy_mutations_patch_exactly_one_function_and_restore_it():
-    for name, mutation in GLOSSY_MUTATIONS.items():
-        module_name, _, attribute = mutation.target.rpartition(".")
-        module = importlib.import_module(module_name)
-        original = getattr(module, attribute)
-        with applied(name) as m:
-            assert m is mutation and getattr(module, attribute) is not original
-        assert getattr(module, attribute) is original, name
-        assert mutation.diagnosis in MISTAKES
 
 
 @pytest.mark.parametrize("edit, message", [

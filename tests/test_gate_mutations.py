@@ -8,7 +8,7 @@ import pytest
 from gate_tiny import make_tiny
 
 from harness.cli import main
-from harness.gate import FAIL, MUTATIONS, applied, load_config, run_gate
+from harness.gate import FAIL, GLOSSY_MUTATIONS, MUTATIONS, applied, load_config, run_gate
 
 
 @pytest.fixture(scope="module")
@@ -28,14 +28,15 @@ def test_mutation_fails_the_gate_with_its_rule(tiny, tmp_path, name):
         assert list((tmp_path / "images").glob(f"{mutation.rule}__*.exr"))
 
 
-def test_mutations_patch_exactly_one_function_and_restore_it():
-    for name, mutation in MUTATIONS.items():
+@pytest.mark.parametrize("registry", [MUTATIONS, GLOSSY_MUTATIONS], ids=["mutations", "glossy"])
+def test_mutations_patch_exactly_one_function_and_restore_it(registry):
+    for name, mutation in registry.items():
         module_name, _, attribute = mutation.target.rpartition(".")
         module = importlib.import_module(module_name)
         original = getattr(module, attribute)
         with applied(name) as m:
-            assert m is mutation
-            assert getattr(module, attribute) is not original
+            assert m is mutation, name
+            assert getattr(module, attribute) is not original, name
         assert getattr(module, attribute) is original, name
 
 
