@@ -11,16 +11,23 @@ from __future__ import annotations
 import textwrap
 from pathlib import Path
 
-TINY_TOML = textwrap.dedent("""\
-    name = "tiny"
-    false_alarm_rate = 0.001
 
-    [ground_truth]
-    spp = 1024
-    resolution = 24
-    subpixel = 2
-    variant = "llvm_ad_rgb"
+def _header(name: str) -> str:
+    """The gate configs' name, false-alarm rate and [ground_truth] table (one 24 x 24 GT at 1024 spp)."""
+    return textwrap.dedent(f"""\
+        name = "{name}"
+        false_alarm_rate = 0.001
 
+        [ground_truth]
+        spp = 1024
+        resolution = 24
+        subpixel = 2
+        variant = "llvm_ad_rgb"
+
+        """)
+
+
+TINY_TOML = _header("tiny") + textwrap.dedent("""\
     [validation]
     cases = [{{ scene = "sphere", envmap = "city@64x32" }}]
 
@@ -84,16 +91,7 @@ def make_tiny(folder: Path) -> Path:
     return path
 
 
-GLOSSY_TOML = textwrap.dedent("""\
-    name = "tiny-glossy"
-    false_alarm_rate = 0.001
-
-    [ground_truth]
-    spp = 1024
-    resolution = 24
-    subpixel = 2
-    variant = "llvm_ad_rgb"
-
+GLOSSY_TOML = _header("tiny-glossy") + textwrap.dedent("""\
     [glossy]
     scenes = ["sphere"]
     envmaps = ["city@64x32", "synthetic:constant"]
