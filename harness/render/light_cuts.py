@@ -40,14 +40,12 @@ from .. import backend
 # roots: blocks of 2^depth sub-cells per side with depth the largest keeping at least ROOT_ROWS block rows
 ROOT_ROWS = 4
 MAX_DEPTH = 7
-# a first estimate of each sub-sample's radiance, from the cut of this geometric ratio alone (r d-ratio)
 # blocks within two lobe widths of a lobe's axis are opened until their radius is at most its width over this
 CORE_RATIO = 4.0
 # the first walk, whose sum only sets each sub-sample's threshold, stops at blocks of radius width / this
 ESTIMATE_CORE_RATIO = 2.0
-# a block straddling the horizon is opened while it holds more than this many thresholds (measured on four
-# maps and materials: 10 gave the errors of 1 within 10 % at 18 % less time; never opening them by this test
-# raised forest's ggx 0.2 error from 6.3e-5 to 6.8e-5 and courtyard's plastic from 3.8e-5 to 4.4e-5)
+# a block straddling the horizon is opened while it holds more than this many thresholds (the horizon ramp
+# takes the rest; docs/performance.md has what 1, 10 and never cost and gave)
 STRADDLE_FACTOR = 10.0
 
 
@@ -204,9 +202,8 @@ def cut_sum(bsdf, ctx, frame, si, axis, width: float, tree: LightTree, epsilon: 
     wider than the lobe over :data:`CORE_RATIO`; else its children's sum is
     taken, extrapolated where the children are blocks (``extrapolate``: the
     centre's error being second order in the block's size, children +
-    (children - centre) / 3; measured on the bundled maps it cut the error 2-5
-    times, and raised it at the cells, whose texture is no smooth function of
-    their size).
+    (children - centre) / 3; not at the cells, whose texture is no smooth
+    function of their size).
     """
     import drjit as dr
     import mitsuba as mi

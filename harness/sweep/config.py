@@ -118,8 +118,8 @@ MAX_SEED_COUNT = 100_000  # `seeds = N`: a count above this is a typo, not a swe
 TRANSPORTS = ("unshadowed", "shadowed", "interreflected")
 GLOSSY_METHODS = ("zonal", "zonal-frostbite", "zonal-filament", "split-sum", "sh-exact-brdf")
 MATERIAL_GENERIC_METHODS = ("sh-exact-brdf",)  # methods that shade any material, not only one GGX lobe
-# a mirror group's G-buffer sub-samples per pixel side: at 64^2 the sphere's mirror reference against
-# Mitsuba (256 spp) had z 4.2 / 4.6 on courtyard with 4 x 4 / 8 x 8, and |z| <= 1.5 on the five maps with 16 x 16
+# a mirror group's G-buffer sub-samples per pixel side: enough that their mean is the pixel Mitsuba renders
+# (the z-tests that chose it are on docs/performance.md)
 MIRROR_SUBPIXEL = 16
 PRT_TRANSPORTS = TRANSPORTS[1:]
 
